@@ -1,0 +1,56 @@
+"""``crtube fmu ...``: build, describe and run the plant FMU."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from .errors import reported_errors
+
+
+@click.group()
+def fmu() -> None:
+    """The plant FMU (ContinuumRobot.fmu)."""
+
+
+@fmu.command("build")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="Folder to write ContinuumRobot.fmu into.")
+def build_cmd(out_dir: Path) -> None:
+    """Compile the plant FMU from crtube's C sources for use in other FMI tools."""
+    from crtube.fmu import build_fmu
+    with reported_errors():
+        click.echo(build_fmu(out_dir))
+
+
+@fmu.command("info")
+def info_cmd() -> None:
+    """Print the installed FMU's path, interfaces, variables, units and defaults."""
+    from crtube.fmu import fmu_path, model_description
+    with reported_errors():
+        md = model_description()
+        click.echo(f"{fmu_path()}\nFMI {md.fmiVersion}  {md.modelName}  guid {md.guid}")
+        click.echo("interfaces: " + ", ".join(k for k in ("ModelExchange", "CoSimulation")
+                                                if getattr(md, k[0].lower() + k[1:])))
+        click.echo(f"{'name':<12} {'vr':>3} {'causality':<11} {'variability':<11} {'start':>10} {'unit':<10} description")
+        for v in md.modelVariables:
+            start = "" if v.start is None else v.start
+            click.echo(f"{v.name:<12} {v.valueReference:>3} {v.causality:<11} {v.variability:<11} "
+                       f"{start:>10} {v.unit or v.declaredType or '':<10} {v.description or ''}")
+
+
+@fmu.command("simulate")
+@click.option("--stop-time", type=float, default=1.0, show_default=True, help="End of the run [s].")
+@click.option("--step", type=float, default=1e-3, show_default=True, help="Communication step [s].")
+@click.option("--tau", type=(float, float), default=(0.5, 0.1), show_default=True,
+              help="Constant actuator torques tau1 tau2 [N.m].")
+@click.option("--every", type=float, default=0.1, show_default=True, help="Print a row every ... [s].")
+def simulate_cmd(stop_time: float, step: float, tau: tuple[float, float], every: float) -> None:
+    """Open-loop run of the plant FMU (CoSimulation doStep); prints angles and tip position."""
+    from crtube.fmu import simulate_open_loop
+    with reported_errors():
+        df = simulate_open_loop(stop_time, step=step, tau=tau)
+        stride = max(1, int(round(every / step)))
+        click.echo(df.iloc[::stride][["t", "theta1", "theta2", "x_tip", "z_tip"]].to_string(
+            index=False, float_format=lambda x: f"{x: .6f}"))

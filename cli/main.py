@@ -1,0 +1,25 @@
+"""Entry point and error policy of the ``crtube`` command.
+
+Exit codes: 0 success, 1 a run or build failed, 2 bad input (one line naming the field).
+"""
+
+from __future__ import annotations
+
+import click
+
+from crtube import __version__
+
+from .fmu_commands import fmu
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="crtube")
+def cli() -> None:
+    """Co-simulate a safe prescribed-time RL controller with a continuum-robot plant FMU."""
+
+
+cli.add_command(fmu)
+
+
+def main() -> None:
+    cli(prog_name="crtube")

@@ -1,0 +1,14 @@
+"""The plant: ContinuumRobot.fmu, built from ``fmu/c`` at install time.
+
+- :mod:`crtube.fmu.variables` — the one table of the FMU's variables
+- :mod:`crtube.fmu.build` — generates the model description and compiles the FMU
+- :mod:`crtube.fmu.loader` — the installed FMU, its model description, fmpy instances
+- :mod:`crtube.fmu.open_loop` — a plain fmpy open-loop run (torques held constant)
+"""
+
+from .build import BuildError, build_fmu
+from .loader import FMUNotAvailable, fmu_path, instantiate, model_description, unzip_dir, value_references
+from .open_loop import simulate_open_loop
+
+__all__ = ["BuildError", "FMUNotAvailable", "build_fmu", "fmu_path", "instantiate", "model_description",
+           "simulate_open_loop", "unzip_dir", "value_references"]

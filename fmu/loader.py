@@ -1,0 +1,92 @@
+"""Where the installed plant FMU is, what it declares, and fmpy instances of it.
+
+The FMU is extracted once per process; every instance of either interface shares that copy.
+"""
+
+from __future__ import annotations
+
+import atexit
+import functools
+import shutil
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+
+from . import build
+
+FMU_PATH = build.HERE / build.FMU_NAME
+
+INTERFACES = ("ModelExchange", "CoSimulation")
+
+
+class FMUNotAvailable(RuntimeError):
+    """The FMU is missing or stale and could not be rebuilt; the message says how to fix it."""
+
+
+def _guid_in(path: Path) -> str | None:
+    import xml.etree.ElementTree as ET
+    try:
+        with zipfile.ZipFile(path) as zf:
+            return ET.fromstring(zf.read("modelDescription.xml")).get("guid")
+    except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError):
+        return None
+
+
+@functools.cache
+def fmu_path() -> Path:
+    """Path of the installed ContinuumRobot.fmu, rebuilt first if its C sources changed since.
+
+    The GUID in the FMU is derived from a checksum of its sources, so a mismatch means the
+    sources beside it (an editable install being edited) are newer than the binary.
+    """
+    if _guid_in(FMU_PATH) == build.model_guid():
+        return FMU_PATH
+    why = "is missing" if not FMU_PATH.exists() else "was built from other C sources"
+    print(f"crtube: {FMU_PATH} {why}; rebuilding it", file=sys.stderr)
+    try:
+        return build.build_fmu(FMU_PATH.parent)
+    except (build.BuildError, OSError) as exc:
+        raise FMUNotAvailable(f"crtube: {FMU_PATH} {why} and rebuilding failed ({exc}); "
+                              "run `pip install .` (or `pip install -e .`) again") from None
+
+
+@functools.cache
+def unzip_dir() -> Path:
+    """The FMU extracted once for this process (removed at exit)."""
+    import fmpy
+    target = Path(tempfile.mkdtemp(prefix="crtube-fmu-"))
+    atexit.register(shutil.rmtree, target, True)
+    fmpy.extract(str(fmu_path()), str(target))
+    return target
+
+
+@functools.cache
+def model_description():
+    """fmpy's ModelDescription of the installed FMU."""
+    import fmpy
+    return fmpy.read_model_description(str(unzip_dir()))
+
+
+@functools.cache
+def value_references() -> dict[str, int]:
+    return {v.name: v.valueReference for v in model_description().modelVariables}
+
+
+def instantiate(interface: str = "ModelExchange", *, instance_name: str = "plant", logging: bool = False,
+                callbacks=None):
+    """A freshly instantiated fmpy ``FMU2Model`` (ModelExchange) or ``FMU2Slave`` (CoSimulation).
+
+    The caller owns it: ``setupExperiment`` / ``enterInitializationMode`` / ... then
+    ``terminate`` and ``freeInstance``. ``callbacks`` replaces fmpy's default
+    ``fmi2CallbackFunctions`` (to count allocations or capture log messages).
+    """
+    from fmpy.fmi2 import FMU2Model, FMU2Slave
+    if interface not in INTERFACES:
+        raise ValueError(f"interface: {interface!r} is not one of {', '.join(INTERFACES)}")
+    md = model_description()
+    cls = FMU2Model if interface == "ModelExchange" else FMU2Slave
+    fmu = cls(guid=md.guid, unzipDirectory=str(unzip_dir()), modelIdentifier=build.V.MODEL_NAME,
+              instanceName=instance_name)
+    fmu.instantiate(callbacks=callbacks, loggingOn=logging)
+    return fmu
