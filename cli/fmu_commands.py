@@ -35,7 +35,7 @@ def info_cmd() -> None:
                                                 if getattr(md, k[0].lower() + k[1:])))
         click.echo(f"{'name':<12} {'vr':>3} {'causality':<11} {'variability':<11} {'start':>10} {'unit':<10} description")
         for v in md.modelVariables:
-            start = "" if v.start is None else v.start
+            start = "" if v.start is None else f"{float(v.start):.10g}"
             click.echo(f"{v.name:<12} {v.valueReference:>3} {v.causality:<11} {v.variability:<11} "
                        f"{start:>10} {v.unit or v.declaredType or '':<10} {v.description or ''}")
 

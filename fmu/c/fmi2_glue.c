@@ -123,8 +123,8 @@ static fmi2Status update_derived(Instance *in, const char *fn) {
     const double th[2] = {r[VR_theta1], r[VR_theta2]}, om[2] = {r[VR_omega1], r[VR_omega2]};
     forces_of(in, F);
     if (robot_acceleration(&p, th, om, F, acc) != 0 || !isfinite(acc[0]) || !isfinite(acc[1]))
-        return FAIL(in, "%s: accelerations not finite at theta1 = %.17g, theta2 = %.17g, omega1 = %.17g, "
-                        "omega2 = %.17g", fn, th[0], th[1], om[0], om[1]);
+        return FAIL(in, "%s: accelerations not finite at theta1 = %.16g, theta2 = %.16g, omega1 = %.16g, "
+                        "omega2 = %.16g", fn, th[0], th[1], om[0], om[1]);
     r[VR_der_theta1] = om[0];
     r[VR_der_theta2] = om[1];
     r[VR_der_omega1] = acc[0];
@@ -143,13 +143,13 @@ static fmi2Status check_parameters(Instance *in, const char *fn) {
     static const int nonnegative[] = {VR_J1, VR_J2, VR_b1, VR_b2};
     for (size_t k = 0; k < sizeof positive / sizeof *positive; k++)
         if (!(r[positive[k]] > 0.0))
-            return FAIL(in, "%s: %s = %.17g must be > 0", fn, CRT_REAL_NAME[positive[k]], r[positive[k]]);
+            return FAIL(in, "%s: %s = %.16g must be > 0", fn, CRT_REAL_NAME[positive[k]], r[positive[k]]);
     for (size_t k = 0; k < sizeof nonnegative / sizeof *nonnegative; k++)
         if (!(r[nonnegative[k]] >= 0.0))
-            return FAIL(in, "%s: %s = %.17g must be >= 0", fn, CRT_REAL_NAME[nonnegative[k]],
+            return FAIL(in, "%s: %s = %.16g must be >= 0", fn, CRT_REAL_NAME[nonnegative[k]],
                         r[nonnegative[k]]);
     if (!(r[VR_E] * r[VR_I] > 0.0))
-        return FAIL(in, "%s: E*I = %.17g (E = %.17g, I = %.17g) must be > 0", fn, r[VR_E] * r[VR_I],
+        return FAIL(in, "%s: E*I = %.16g (E = %.16g, I = %.16g) must be > 0", fn, r[VR_E] * r[VR_I],
                     r[VR_E], r[VR_I]);
     int mounting = in->s.i[VR_mounting - CRT_INTEGER_VR0];
     if (mounting < 0 || mounting > 2)
@@ -244,7 +244,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
     ENTER(c, MODE_INSTANTIATED, "fmi2SetupExperiment");
     if (!isfinite(startTime)) return FAIL(in, "fmi2SetupExperiment: startTime = %g is not finite", startTime);
     if (stopTimeDefined && !(stopTime >= startTime))
-        return FAIL(in, "fmi2SetupExperiment: stopTime = %.17g is before startTime = %.17g", stopTime, startTime);
+        return FAIL(in, "fmi2SetupExperiment: stopTime = %.16g is before startTime = %.16g", stopTime, startTime);
     in->s.r[VR_time] = startTime;
     in->s.last_successful_time = startTime;
     return fmi2OK;
@@ -314,7 +314,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
         if (check_vr(in, vr[k], 0, CRT_N_REAL, "fmi2SetReal") != fmi2OK) return fmi2Error;
         const char *name = CRT_REAL_NAME[vr[k]];
         if (!(settable_modes(in, CRT_REAL_KIND[vr[k]]) & in->s.mode))
-            return FAIL(in, "fmi2SetReal: %s cannot be set in this mode (value %.17g left unset)", name, value[k]);
+            return FAIL(in, "fmi2SetReal: %s cannot be set in this mode (value %.16g left unset)", name, value[k]);
         if (!isfinite(value[k]))
             return FAIL(in, "fmi2SetReal: %s = %g is not finite; value left unchanged", name, value[k]);
     }
@@ -568,7 +568,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     if (!(h > 0.0) || !isfinite(h))
         return FAIL(in, "fmi2DoStep: communicationStepSize = %g must be finite and > 0", h);
     if (!(fabs(currentCommunicationPoint - t) <= 1e-12 * fmax(1.0, fabs(t))))
-        return FAIL(in, "fmi2DoStep: currentCommunicationPoint = %.17g but the FMU is at time %.17g",
+        return FAIL(in, "fmi2DoStep: currentCommunicationPoint = %.16g but the FMU is at time %.16g",
                     currentCommunicationPoint, t);
     /* ceil with a relative slack so that h = 3*max_step, rounded up by one ulp, takes 3 steps. */
     double ratio = h / in->s.r[VR_max_step];
@@ -588,8 +588,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
         in->s.last_successful_time = in->s.r[VR_time];
         in->s.mode = MODE_STEP_FAILED;
         log_msg(in, fmi2Discard, CAT_DISCARD,
-                "fmi2DoStep: state not finite after sub-step %d of %d; kept the last finite state at t = %.17g "
-                "(theta1 = %.17g, theta2 = %.17g, omega1 = %.17g, omega2 = %.17g)",
+                "fmi2DoStep: state not finite after sub-step %d of %d; kept the last finite state at t = %.16g "
+                "(theta1 = %.16g, theta2 = %.16g, omega1 = %.16g, omega2 = %.16g)",
                 done + 1, n, in->s.r[VR_time], x[0], x[1], x[2], x[3]);
         return fmi2Discard;
     }

@@ -1,0 +1,102 @@
+"""Shared helpers for the plant-FMU tests: callbacks that capture log messages and count memory."""
+
+from __future__ import annotations
+
+import ctypes
+
+import pytest
+from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
+                       fmi2CallbackLoggerTYPE)
+from fmpy.fmi1 import printLogMessage
+from fmpy.logging import addLoggerProxy
+
+from crtube.fmu import instantiate, value_references
+
+_libc = ctypes.CDLL(None)
+_libc.calloc.restype = ctypes.c_void_p
+_libc.calloc.argtypes = [ctypes.c_size_t, ctypes.c_size_t]
+_libc.free.argtypes = [ctypes.c_void_p]
+
+
+# fmpy's logger proxy formats C varargs but keeps the Python logger it forwards to in one global of
+# its native library: the last struct given to addLoggerProxy wins. Callbacks therefore live for the
+# whole session, and at teardown the proxy is pointed back at fmpy's printing logger.
+_KEEP_ALIVE: list = []
+_PRINTING = fmi2CallbackFunctions()
+_PRINTING.logger = fmi2CallbackLoggerTYPE(printLogMessage)
+
+
+class Callbacks:
+    """fmi2CallbackFunctions whose logger records (status, category, message) and whose
+    allocator counts every byte the FMU asks for and gives back."""
+
+    def __init__(self):
+        self.messages: list[tuple[int, str, str]] = []
+        self.live: dict[int, int] = {}
+        self.allocations = 0
+        self._logger = fmi2CallbackLoggerTYPE(self._log)
+        self._alloc = fmi2CallbackAllocateMemoryTYPE(self._allocate)
+        self._free = fmi2CallbackFreeMemoryTYPE(self._release)
+        self.struct = fmi2CallbackFunctions()
+        self.struct.logger = self._logger
+        self.struct.allocateMemory = self._alloc
+        self.struct.freeMemory = self._free
+        addLoggerProxy(ctypes.byref(self.struct))
+        _KEEP_ALIVE.append(self)
+
+    def _log(self, env, name, status, category, message):
+        self.messages.append((status, category.decode(), message.decode()))
+
+    def _allocate(self, n, size):
+        ptr = _libc.calloc(n, size)
+        if ptr:
+            self.live[ptr] = n * size
+            self.allocations += 1
+        return ptr
+
+    def _release(self, ptr):
+        if ptr:
+            self.live.pop(ptr)
+            _libc.free(ptr)
+
+    @property
+    def outstanding_bytes(self) -> int:
+        return sum(self.live.values())
+
+
+@pytest.fixture
+def callbacks():
+    yield Callbacks()
+    addLoggerProxy(ctypes.byref(_PRINTING))
+
+
+@pytest.fixture(scope="session")
+def vr():
+    return value_references()
+
+
+@pytest.fixture
+def plant(callbacks):
+    """Factory of instances taken through fmi2ExitInitializationMode (ME left in continuous-time
+    mode); each is freed at teardown."""
+    made = []
+    vrs = value_references()
+
+    def make(interface: str, start: dict[str, float] | None = None, callbacks: Callbacks | None = None):
+        fmu = instantiate(interface, logging=True, callbacks=callbacks.struct if callbacks else None)
+        made.append(fmu)
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        for name, value in (start or {}).items():
+            if name == "mounting":
+                fmu.setInteger([vrs[name]], [int(value)])
+            else:
+                fmu.setReal([vrs[name]], [value])
+        fmu.exitInitializationMode()
+        if interface == "ModelExchange":
+            fmu.enterContinuousTimeMode()
+        return fmu
+
+    yield make
+    for fmu in made:
+        fmu.freeInstance()
