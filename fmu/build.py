@@ -32,7 +32,7 @@ C_SOURCES = ("robot.c", "fmi2_glue.c")
 C_HEADERS = ("robot.h",)
 GENERATED_HEADER = "crtube_variables.h"
 FMU_NAME = V.MODEL_NAME + ".fmu"
-CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fvisibility=hidden",
+CFLAGS = ("-std=c99", "-O2", "-fno-math-errno", "-fPIC", "-shared", "-ffp-contract=off", "-fvisibility=hidden",
           "-Wall", "-Wextra", "-Werror=implicit-function-declaration")
 
 _KIND_C = {V.INDEPENDENT: "KIND_INDEPENDENT", V.STATE: "KIND_STATE", V.DERIVATIVE: "KIND_DERIVATIVE",

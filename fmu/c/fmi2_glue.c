@@ -48,7 +48,7 @@ typedef struct {
     int i[CRT_N_INTEGER];
     double last_successful_time;
     int mode;
-    int derived_valid;
+    int derivatives_valid, outputs_valid; /* cached values of der(...) and of the outputs */
 } Snapshot;
 
 typedef struct {
@@ -107,17 +107,20 @@ static void forces_of(const Instance *in, double F[2]) {
     F[1] = in->s.r[VR_tau2] + in->s.r[VR_d2];
 }
 
+static void invalidate(Instance *in) { in->s.derivatives_valid = in->s.outputs_valid = 0; }
+
 static void set_defaults(Instance *in) {
     memcpy(in->s.r, CRT_REAL_START, sizeof in->s.r);
     memcpy(in->s.i, CRT_INTEGER_START, sizeof in->s.i);
     in->s.last_successful_time = in->s.r[VR_time];
     in->s.mode = MODE_INSTANTIATED;
-    in->s.derived_valid = 0;
+    invalidate(in);
 }
 
-/* Outputs and derivatives are computed on demand, once per change of state or input. */
-static fmi2Status update_derived(Instance *in, const char *fn) {
-    if (in->s.derived_valid) return fmi2OK;
+/* Derivatives and outputs are computed on demand, once per change of state or input, and
+ * apart: a ModelExchange integrator asks only for derivatives, in the hot loop. */
+static fmi2Status update_derivatives(Instance *in, const char *fn) {
+    if (in->s.derivatives_valid) return fmi2OK;
     RobotParams p = params_of(in);
     double *r = in->s.r, F[2], acc[2];
     const double th[2] = {r[VR_theta1], r[VR_theta2]}, om[2] = {r[VR_omega1], r[VR_omega2]};
@@ -129,11 +132,19 @@ static fmi2Status update_derived(Instance *in, const char *fn) {
     r[VR_der_theta2] = om[1];
     r[VR_der_omega1] = acc[0];
     r[VR_der_omega2] = acc[1];
+    in->s.derivatives_valid = 1;
+    return fmi2OK;
+}
+
+static void update_outputs(Instance *in) {
+    if (in->s.outputs_valid) return;
+    RobotParams p = params_of(in);
+    double *r = in->s.r;
+    const double th[2] = {r[VR_theta1], r[VR_theta2]}, om[2] = {r[VR_omega1], r[VR_omega2]};
     robot_tip(&p, th, &r[VR_x_tip], &r[VR_z_tip]);
     r[VR_E_kin] = robot_kinetic_energy(&p, th, om);
     r[VR_E_pot] = robot_potential_energy(&p, th);
-    in->s.derived_valid = 1;
-    return fmi2OK;
+    in->s.outputs_valid = 1;
 }
 
 /* The physical checks of docs/fmu.md; values are already known to be finite. */
@@ -260,8 +271,8 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     ENTER(c, MODE_INIT, "fmi2ExitInitializationMode");
     /* On failure the instance stays in initialization mode, so the parameter can be corrected. */
     if (check_parameters(in, "fmi2ExitInitializationMode") != fmi2OK) return fmi2Error;
-    in->s.derived_valid = 0;
-    if (update_derived(in, "fmi2ExitInitializationMode") != fmi2OK) return fmi2Error;
+    invalidate(in);
+    if (update_derivatives(in, "fmi2ExitInitializationMode") != fmi2OK) return fmi2Error;
     in->s.mode = in->type == fmi2ModelExchange ? MODE_EVENT : MODE_STEP_COMPLETE;
     return fmi2OK;
 }
@@ -291,8 +302,8 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     for (size_t k = 0; k < nvr; k++) {
         if (check_vr(in, vr[k], 0, CRT_N_REAL, "fmi2GetReal") != fmi2OK) return fmi2Error;
         int kind = CRT_REAL_KIND[vr[k]];
-        if ((kind == KIND_OUTPUT || kind == KIND_DERIVATIVE) && update_derived(in, "fmi2GetReal") != fmi2OK)
-            return fmi2Error;
+        if (kind == KIND_DERIVATIVE && update_derivatives(in, "fmi2GetReal") != fmi2OK) return fmi2Error;
+        if (kind == KIND_OUTPUT) update_outputs(in);
         value[k] = in->s.r[vr[k]];
     }
     return fmi2OK;
@@ -325,7 +336,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
         memcpy(in->s.r, saved, sizeof saved); /* a tunable parameter set to a non-physical value */
         return fmi2Error;
     }
-    in->s.derived_valid = 0;
+    invalidate(in);
     return fmi2OK;
 }
 
@@ -338,7 +349,7 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
                         CRT_INTEGER_NAME[vr[k] - CRT_INTEGER_VR0], value[k]);
     }
     for (size_t k = 0; k < nvr; k++) in->s.i[vr[k] - CRT_INTEGER_VR0] = value[k];
-    in->s.derived_valid = 0;
+    invalidate(in);
     return fmi2OK;
 }
 
@@ -504,7 +515,7 @@ fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t n
             return FAIL(in, "fmi2SetContinuousStates: %s = %g is not finite; states left unchanged",
                         CRT_REAL_NAME[STATE_VR[k]], x[k]);
     for (size_t k = 0; k < 4; k++) in->s.r[STATE_VR[k]] = x[k];
-    in->s.derived_valid = 0;
+    invalidate(in);
     return fmi2OK;
 }
 
@@ -520,7 +531,7 @@ fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real dx[], size_t nx) {
     ENTER(c, MODES_READABLE, "fmi2GetDerivatives");
     ME_ONLY(in, "fmi2GetDerivatives");
     if (nx != 4) return FAIL(in, "fmi2GetDerivatives: nx = %zu, expected 4", nx);
-    if (update_derived(in, "fmi2GetDerivatives") != fmi2OK) return fmi2Error;
+    if (update_derivatives(in, "fmi2GetDerivatives") != fmi2OK) return fmi2Error;
     dx[0] = in->s.r[VR_der_theta1];
     dx[1] = in->s.r[VR_der_theta2];
     dx[2] = in->s.r[VR_der_omega1];
@@ -582,7 +593,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     RobotParams p = params_of(in);
     int done = robot_rk4(&p, x, F, dt, n);
     for (int k = 0; k < 4; k++) in->s.r[STATE_VR[k]] = x[k];
-    in->s.derived_valid = 0;
+    invalidate(in);
     if (done < n) {
         in->s.r[VR_time] = currentCommunicationPoint + done * dt;
         in->s.last_successful_time = in->s.r[VR_time];
