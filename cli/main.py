@@ -10,6 +10,7 @@ import click
 from crtube import __version__
 
 from .fmu_commands import fmu
+from .simulate_command import simulate_cmd
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -19,6 +20,7 @@ def cli() -> None:
 
 
 cli.add_command(fmu)
+cli.add_command(simulate_cmd)
 
 
 def main() -> None:

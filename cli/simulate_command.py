@@ -1,0 +1,68 @@
+"""``crtube simulate``: one closed-loop run of a paper case or a scenario file."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import click
+
+from .errors import reported_errors
+
+EXIT = {"ok": 0, "tube_violated": 0, "diverged": 1, "failed": 1}
+
+
+def _json_safe(m: dict) -> dict:
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else
+                (v.item() if hasattr(v, "item") else v)) for k, v in m.items()}
+
+
+@click.command("simulate")
+@click.argument("scenario_file", required=False, type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--case", type=click.Choice(["paper1", "paper2", "paper3"]), help="One of the paper's cases.")
+@click.option("--controller", "law_name", help="Control law (proposed, no_rl, const_mu, no_tube, "
+                                                "computed_torque_pd, pt_smc).")
+@click.option("--set", "settings", multiple=True, metavar="KEY=VALUE", help="Override a field, e.g. controller.Tp=0.5.")
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), help="Write the time series (Parquet).")
+@click.option("--metrics", "metrics_out", help="Write the metrics as JSON to this file, or - for stdout.")
+@click.option("--plot", type=click.Path(dir_okay=False, path_type=Path), help="Write the paper-style figure (PNG).")
+@click.option("--strict", is_flag=True, help="Exit 1 on a tube violation too.")
+def simulate_cmd(scenario_file, case, law_name, settings, out, metrics_out, plot, strict):
+    """Run one closed loop. Exit 0 completed (a tube violation is a result), 1 diverged or failed, 2 bad input."""
+    from crtube.controller import Scenario, paper_case, simulate
+    with reported_errors():
+        if bool(scenario_file) == bool(case):
+            raise ValueError("give either a scenario file or --case")
+        if scenario_file:
+            import tomllib
+            if not scenario_file.is_file():
+                raise ValueError(f"scenario file: {scenario_file} does not exist")
+            try:
+                data = tomllib.loads(scenario_file.read_text())
+            except tomllib.TOMLDecodeError as exc:
+                raise ValueError(f"{scenario_file}: not valid TOML ({exc})") from None
+            if "reference" in data and isinstance(data["reference"], dict):
+                data["reference"]["_base_dir"] = scenario_file.parent
+            sc = Scenario.from_dict(data, scenario_file.stem)
+        else:
+            sc = paper_case(int(case[-1]))
+        if law_name:
+            settings = (f'controller.law="{law_name}"', *settings)
+        sc = sc.with_overrides(list(settings)) if settings else sc
+        result = simulate(sc)
+        if out:
+            result.to_parquet(out)
+        if plot:
+            result.plot(plot)
+        m = json.dumps(_json_safe(result.metrics()), indent=2, sort_keys=True)
+        if metrics_out == "-":
+            click.echo(m)
+        elif metrics_out:
+            Path(metrics_out).write_text(m + "\n")
+        click.echo(f"crtube: {result.status}: {result.message}", err=True)
+        code = EXIT[result.status]
+        if strict and result.status == "tube_violated":
+            code = 1
+        sys.exit(code)

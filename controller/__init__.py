@@ -1,0 +1,15 @@
+"""The closed loop: controller laws, references, disturbances, scenarios and the co-simulation.
+
+- :mod:`nominal` — the controller's own model of the plant (M, C, K, D)
+- :mod:`law` — tube, funnel, prescribed-time gain, error transformation, RBF actor-critic, baselines
+- :mod:`references`, :mod:`disturbances` — y_r(t) and what perturbs the loop, seeded
+- :mod:`scenario` — one run's validated inputs; :func:`paper_case`
+- :mod:`engine`, :mod:`simulate` — the sampled-data masters (compiled fast path, plain fmpy path)
+- :mod:`metrics`, :mod:`result` — what a run measured, and the Result object
+"""
+
+from .result import Result
+from .scenario import Scenario, paper_case
+from .simulate import simulate
+
+__all__ = ["Result", "Scenario", "paper_case", "simulate"]

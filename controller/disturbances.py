@@ -1,0 +1,39 @@
+"""Disturbances and imperfections on their own time base: seeded, independent of h.
+
+Torque noise and measurement noise are Gaussian samples on grids of their own period
+(``noise_dt``, ``meas_noise_dt``), linearly interpolated at t, so a change of the control period
+does not change the realisation; torque noise is thereby band-limited to about 1/(2 noise_dt).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .scenario import Scenario
+
+
+class Disturbances:
+    def __init__(self, sines, steps, torque, torque_dt, theta, omega, meas_dt, delay, u_max):
+        self.sines, self.steps = sines, steps
+        self.torque, self.torque_dt = torque, torque_dt
+        self.theta, self.omega, self.meas_dt = theta, omega, meas_dt
+        self.delay, self.u_max = delay, u_max
+
+
+def _samples(rng, std, dt, t_end):
+    if std == 0:
+        return np.zeros((0, 2))
+    return std * rng.standard_normal((int(np.ceil(t_end / dt)) + 2, 2))
+
+
+def build(sc: Scenario, t_end: float) -> Disturbances:
+    d = sc.disturbances
+    # one generator per noise source, so adding one source leaves the others' realisations alone
+    seeds = np.random.SeedSequence(int(sc.sim["seed"])).spawn(3)
+    rngs = [np.random.default_rng(s) for s in seeds]
+    return Disturbances(
+        np.array(d["sines"], dtype=float).reshape(-1, 4), np.array(d["steps"], dtype=float).reshape(-1, 3),
+        _samples(rngs[0], d["torque_noise"], d["noise_dt"], t_end), float(d["noise_dt"]),
+        _samples(rngs[1], d["theta_noise"], d["meas_noise_dt"], t_end),
+        _samples(rngs[2], d["omega_noise"], d["meas_noise_dt"], t_end), float(d["meas_noise_dt"]),
+        int(d["delay_steps"]), float(d["u_max"]))

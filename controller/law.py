@@ -1,0 +1,201 @@
+"""The control laws: the paper's tube + prescribed-time sliding surface + actor-critic, its
+ablations and two baselines, all behind one numba-compiled step function.
+
+Every law reads the same parameter vector (layout ``PARAMS``) and writes the same monitor
+vector (layout ``MONITOR``), so the fast loop, the plain fmpy loop, the continuous reference
+and the controller FMU all call this one implementation. Equations: docs/controller.md.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from . import nominal
+
+# Laws. The ablations keep the paper's law and remove one ingredient each.
+PROPOSED, NO_RL, CONST_MU, NO_TUBE, PD, PTSMC = range(6)
+LAWS = {"proposed": PROPOSED, "no_rl": NO_RL, "const_mu": CONST_MU, "no_tube": NO_TUBE,
+        "computed_torque_pd": PD, "pt_smc": PTSMC}
+# Boundaries: the paper's monotone tube, or the exponential funnel of classic PPC.
+TUBE, FUNNEL = 0, 1
+BOUNDARIES = {"tube": TUBE, "funnel": FUNNEL}
+
+PARAMS = ("law", "boundary", "Tp", "sigma", "delta", "mu_max", "mu_const", "gamma_a", "gamma_c",
+          "Gamma_a", "Gamma_c", "rho", "neurons", "s_scale", "q0_1", "q0_2", "q_inf", "alpha", "Tc",
+          "lambda_lo", "lambda_hi", "eps_min", "sign_1", "sign_2", "funnel_a", "kp", "kd",
+          "smc_lambda", "smc_T", "smc_p", "smc_k", "smc_phi")
+P = {name: i for i, name in enumerate(PARAMS)}
+# numba reads module-level integers as constants (it cannot index a dict): I_<param>, O_<monitor>
+globals().update({f"I_{name}": i for i, name in enumerate(PARAMS)})
+MONITOR = ("e1", "e2", "b_lo1", "b_hi1", "b_lo2", "b_hi2", "eps1", "eps2", "z1", "z2", "s1", "s2", "mu",
+           "violated1", "violated2")
+globals().update({f"O_{name}": i for i, name in enumerate(MONITOR)})
+MAX_NEURONS = 64
+
+
+@njit(cache=True)
+def csch_coth(x):
+    """csch x and coth x through exp(-x): no overflow, and both fall smoothly to (0, 1)."""
+    w = math.exp(-x)
+    w2 = w * w
+    return 2.0 * w / (1.0 - w2), (1.0 + w2) / (1.0 - w2)
+
+
+@njit(cache=True)
+def tube_q(t, q0, q_inf, alpha, Tc):
+    """q, dq/dt, d2q/dt2 of the monotone tube q = csch(q0 + alpha t/(Tc - t)) + q_inf."""
+    if t >= Tc:
+        return q_inf, 0.0, 0.0
+    d = Tc - t
+    Pv = q0 + alpha * t / d
+    if Pv > 700.0:  # csch underflows; its products with the growing P-dot are 0 as well
+        return q_inf, 0.0, 0.0
+    dP = alpha * Tc / (d * d)
+    ddP = 2.0 * alpha * Tc / (d * d * d)
+    cs, ct = csch_coth(Pv)
+    return cs + q_inf, -cs * ct * dP, cs * (ct * ct + cs * cs) * dP * dP - cs * ct * ddP
+
+
+@njit(cache=True)
+def funnel_q(t, rho0, rho_inf, a):
+    """rho, its derivatives, of the exponential funnel (rho0 - rho_inf) exp(-a t) + rho_inf."""
+    x = (rho0 - rho_inf) * math.exp(-a * t)
+    return x + rho_inf, -a * x, a * a * x
+
+
+@njit(cache=True)
+def bounds(cp, i, t):
+    """b_lo, b_hi and (d/dt, d2/dt2) of b_lo and of the width for joint i (0 or 1)."""
+    lo, hi = cp[I_lambda_lo], cp[I_lambda_hi]
+    sg = cp[I_sign_1 + i]
+    q0 = cp[I_q0_1 + i]
+    if cp[I_boundary] == FUNNEL:
+        q, dq, ddq = funnel_q(t, q0, cp[I_q_inf], cp[I_funnel_a])
+        shift, dshift, ddshift = 0.0, 0.0, 0.0  # symmetric about 0: overshoot is admissible
+    else:
+        q, dq, ddq = tube_q(t, q0, cp[I_q_inf], cp[I_alpha], cp[I_Tc])
+        shift, dshift, ddshift = sg * (q - cp[I_q_inf]), sg * dq, sg * ddq
+    b_lo = shift - lo * q
+    width = (lo + hi) * q
+    return b_lo, b_lo + width, dshift - lo * dq, ddshift - lo * ddq, width, (lo + hi) * dq, (lo + hi) * ddq
+
+
+@njit(cache=True)
+def transform(e, de, b_lo, db_lo, ddb_lo, w, dw, ddw, eps_min):
+    """Error transformation: eps (raw), z, dz/dt, r, dr/dt, omega, d omega/dt.
+
+    eps outside (eps_min, 1 - eps_min) is clamped so z stays finite; the caller counts the raw
+    eps outside (0, 1) as a tube violation."""
+    eps_raw = (e - b_lo) / w
+    eps = min(max(eps_raw, eps_min), 1.0 - eps_min)
+    z = math.log(eps / (1.0 - eps))
+    r = 1.0 / (eps * (1.0 - eps) * w)
+    om = -r * (db_lo + eps * dw)
+    dz = r * de + om
+    deps = (de - db_lo - eps * dw) / w
+    dr = -r * r * (deps * (1.0 - 2.0 * eps) * w + eps * (1.0 - eps) * dw)
+    dom = -dr * (db_lo + eps * dw) - r * (ddb_lo + deps * dw + eps * ddw)
+    return eps_raw, z, dz, r, dr, om, dom
+
+
+@njit(cache=True)
+def gain(cp, t):
+    """Prescribed-time gain mu and d mu/dt: sigma/(Tp - t) capped at mu_max, delta after Tp."""
+    if cp[I_law] == CONST_MU:
+        return cp[I_mu_const], 0.0
+    Tp = cp[I_Tp]
+    if t >= Tp:
+        return cp[I_delta], 0.0
+    d = Tp - t
+    mu = cp[I_sigma] / d
+    if mu >= cp[I_mu_max]:
+        return cp[I_mu_max], 0.0
+    return mu, cp[I_sigma] / (d * d)
+
+
+@njit(cache=True)
+def rbf(cp, s1, s2, phi):
+    """phi_k = exp(-|s - m_k|^2 / rho^2), centres m_k = c_k (1, 1), c_k evenly in [-1, 1]."""
+    n = int(cp[I_neurons])
+    k2 = cp[I_s_scale]
+    x1, x2 = s1 * k2, s2 * k2
+    rho2 = cp[I_rho] ** 2
+    for k in range(n):
+        c = -1.0 + 2.0 * k / (n - 1) if n > 1 else 0.0
+        phi[k] = math.exp(-((x1 - c) ** 2 + (x2 - c) ** 2) / rho2)
+
+
+@njit(cache=True)
+def _smc_reaching(cp, sv):
+    """Predefined-time reaching law (Sanchez-Torres et al. 2018 class), tanh-smoothed sign."""
+    p, T, k, phi = cp[I_smc_p], cp[I_smc_T], cp[I_smc_k], cp[I_smc_phi]
+    a = abs(sv)
+    return -(1.0 / (p * T)) * math.exp(a ** p) * a ** (1.0 - p) * math.tanh(sv / phi) - k * sv
+
+
+@njit(cache=True)
+def _joint(cp, i, t, law, e, de, mu, dmu, f, ddyr, mon):
+    """Boundary, transformation and sliding variable of joint i: returns (s, r, v/r), where v/r
+    is the model-based part of the law without the RL term."""
+    b_lo, b_hi, db_lo, ddb_lo, w, dw, ddw = bounds(cp, i, t)
+    eps_raw = (e - b_lo) / w
+    mon[O_e1 + i] = e
+    mon[O_b_lo1 + 2 * i] = b_lo
+    mon[O_b_hi1 + 2 * i] = b_hi
+    mon[O_eps1 + i] = eps_raw
+    mon[O_violated1 + i] = 0.0 if 0.0 < eps_raw < 1.0 else 1.0
+    if law == NO_TUBE:
+        z, dz, r, dr, dom = e, de, 1.0, 0.0, 0.0
+    else:
+        _, z, dz, r, dr, _, dom = transform(e, de, b_lo, db_lo, ddb_lo, w, dw, ddw, cp[I_eps_min])
+    mon[O_z1 + i] = z
+    if law == PD:
+        sv = de + cp[I_kp] / cp[I_kd] * e
+        mon[O_s1 + i] = sv
+        return sv, 1.0, ddyr - cp[I_kd] * de - cp[I_kp] * e - f
+    if law == PTSMC:
+        sv = de + cp[I_smc_lambda] * e
+        mon[O_s1 + i] = sv
+        return sv, 1.0, _smc_reaching(cp, sv) - f + ddyr - cp[I_smc_lambda] * de
+    sv = dz + mu * z
+    mon[O_s1 + i] = sv
+    gamma = 0.5 * (cp[I_gamma_a] + cp[I_gamma_c])
+    v = (mu + gamma) * sv + r * (f - ddyr) + dr * de + dom + dmu * z + mu * dz
+    return sv, r, -v / r
+
+
+@njit(cache=True)
+def control(cp, mp, h, t, th, om, yr, dyr, ddyr, Wa, Wc, phi, mon, learn):
+    """One control step: returns (u1, u2) and fills ``mon``; with ``learn`` the actor and critic
+    weights take one forward-Euler step of length h (a digital controller's update).
+
+    Every law computes a desired acceleration-like vector a and applies u = M(theta) a with the
+    nominal M; for the paper's law a = -diag(1/r) v (docs/controller.md)."""
+    f1, f2, M11, M12, M22 = nominal.drift(mp, th[0], th[1], om[0], om[1])
+    law = int(cp[I_law])
+    mu, dmu = gain(cp, t)
+    mon[O_mu] = mu
+    s1, r1, a1 = _joint(cp, 0, t, law, th[0] - yr[0], om[0] - dyr[0], mu, dmu, f1, ddyr[0], mon)
+    s2, r2, a2 = _joint(cp, 1, t, law, th[1] - yr[1], om[1] - dyr[1], mu, dmu, f2, ddyr[1], mon)
+    if law == PROPOSED or law == CONST_MU or law == NO_TUBE:
+        n = int(cp[I_neurons])
+        rbf(cp, s1, s2, phi)
+        w1 = 0.0
+        w2 = 0.0
+        for k in range(n):
+            w1 += Wa[k, 0] * phi[k]
+            w2 += Wa[k, 1] * phi[k]
+        a1 -= w1 / r1
+        a2 -= w2 / r2
+        if learn:
+            Ga, Gc = cp[I_Gamma_a], cp[I_Gamma_c]
+            for k in range(n):
+                for i, si in ((0, s1), (1, s2)):
+                    dWc = -Gc * (phi[k] * si + mu * Wc[k, i])
+                    dWa = -Ga * mu * (Wa[k, i] - Wc[k, i])
+                    Wc[k, i] += h * dWc
+                    Wa[k, i] += h * dWa
+    return M11 * a1 + M12 * a2, M12 * a1 + M22 * a2

@@ -1,0 +1,99 @@
+"""The controller's belief about the plant: M, C, K, D of docs/plant-model.md in Python.
+
+A deliberate second implementation of the physics in fmu/c/robot.c, with its own parameters
+(which may differ from the plant's, to study mismatch); tests hold it to the FMU within 1e-12.
+Parameters are a float64 vector in the order of ``PARAMS`` so numba-compiled loops can take it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+PARAMS = ("l1", "l2", "m1", "m2", "E", "I", "J1", "J2", "g", "b1", "b2", "mounting")
+DEFAULTS = {"l1": 0.3, "l2": 0.3, "m1": 0.01, "m2": 0.01, "E": 2.1e11, "I": 3.97e-12, "J1": 0.0, "J2": 0.0,
+            "g": 9.81, "b1": 0.0, "b2": 0.0, "mounting": 0}
+
+
+def parameter_vector(values: dict | None = None) -> np.ndarray:
+    merged = {**DEFAULTS, **(values or {})}
+    return np.array([float(merged[k]) for k in PARAMS])
+
+
+@njit(cache=True)
+def _series(t2, c0, c1, c2, c3, c4, c5, c6, c7, c8, c9):
+    return c0 + t2 * (c1 + t2 * (c2 + t2 * (c3 + t2 * (c4 + t2 * (c5 + t2 * (c6 + t2 * (c7 + t2 * (c8 + t2 * c9))))))))
+
+
+@njit(cache=True)
+def kernels(t):
+    """alpha, beta, alpha', beta' of (1 - cos t)/t^2 and (t - sin t)/t^2, exact through 0."""
+    if abs(t) < 0.5:
+        # 10 terms of the Taylor series: the truncation error is below 1e-22 for |t| < 0.5.
+        t2 = t * t
+        a = _series(t2, 1 / 2, -1 / 24, 1 / 720, -1 / 40320, 1 / 3628800, -1 / 479001600, 1 / 87178291200,
+                    -1 / 20922789888000, 1 / 6402373705728000, -1 / 2432902008176640000)
+        b = t * _series(t2, 1 / 6, -1 / 120, 1 / 5040, -1 / 362880, 1 / 39916800, -1 / 6227020800,
+                        1 / 1307674368000, -1 / 355687428096000, 1 / 121645100408832000,
+                        -1 / 51090942171709440000)
+        da = t * _series(t2, -2 / 24, 4 / 720, -6 / 40320, 8 / 3628800, -10 / 479001600, 12 / 87178291200,
+                         -14 / 20922789888000, 16 / 6402373705728000, -18 / 2432902008176640000,
+                         20 / 1124000727777607680000)
+        db = _series(t2, 1 / 6, -3 / 120, 5 / 5040, -7 / 362880, 9 / 39916800, -11 / 6227020800,
+                     13 / 1307674368000, -15 / 355687428096000, 17 / 121645100408832000,
+                     -19 / 51090942171709440000)
+    else:
+        s, c = math.sin(t), math.cos(t)
+        h = math.sin(0.5 * t)
+        a = 2.0 * h * h / (t * t)
+        b = (t - s) / (t * t)
+        da = (s / t - 2.0 * a) / t
+        db = a - 2.0 * b / t
+    return a, b, da, db
+
+
+@njit(cache=True)
+def terms(p, th1, th2, om1, om2):
+    """(M11, M12, M22, C1, C2, K1, K2) of the nominal model."""
+    l1, l2, m1, m2, E, I, J1, J2, g = p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8]
+    a1, b1, da1, db1 = kernels(th1)
+    a2, b2, da2, db2 = kernels(th2)
+    p1, q1 = 1.0 - a1 - th1 * b1, b1 - th1 * a1
+    p2, q2 = 1.0 - a2 - th2 * b2, b2 - th2 * a2
+    dp2, dq2 = -da2 - b2 - th2 * db2, db2 - a2 - th2 * da2
+    s1, c1 = math.sin(th1), math.cos(th1)
+    w2 = 1.0 - th2 * b2
+    M11 = (m1 + m2) * l1 * l1 * (a1 * a1 + b1 * b1) + 2.0 * m2 * (l2 * l2 * a2 + l1 * l2 * (w2 * a1 - th2 * a2 * b1)) + J1 + J2
+    M12 = m2 * (l2 * l2 * a2 + l1 * l2 * (a1 * p2 + b1 * q2)) + J2
+    M22 = m2 * l2 * l2 * (a2 * a2 + b2 * b2) + J2
+    M11_1 = 2.0 * (m1 + m2) * l1 * l1 * (a1 * da1 + b1 * db1) + 2.0 * m2 * l1 * l2 * (w2 * da1 - th2 * a2 * db1)
+    M11_2 = 2.0 * m2 * (l2 * l2 * da2 + l1 * l2 * (-(b2 + th2 * db2) * a1 - (a2 + th2 * da2) * b1))
+    M12_1 = m2 * l1 * l2 * (da1 * p2 + db1 * q2)
+    M12_2 = m2 * (l2 * l2 * da2 + l1 * l2 * (a1 * dp2 + b1 * dq2))
+    M22_2 = 2.0 * m2 * l2 * l2 * (a2 * da2 + b2 * db2)
+    C1 = 0.5 * M11_1 * om1 * om1 + M11_2 * om1 * om2 + M12_2 * om2 * om2
+    C2 = (M12_1 - 0.5 * M11_2) * om1 * om1 + 0.5 * M22_2 * om2 * om2
+    u2 = th2 * a2
+    mounting = int(p[11])
+    if mounting == 2:
+        G1 = l1 * (m1 + m2) * p1 + m2 * l2 * (-s1 * u2 + c1 * w2)
+        G2 = l2 * m2 * (c1 * p2 + s1 * q2)
+    else:
+        sg = -1.0 if mounting == 1 else 1.0
+        G1 = sg * (l1 * (m1 + m2) * q1 - m2 * l2 * (c1 * u2 + s1 * w2))
+        G2 = sg * l2 * m2 * (-s1 * p2 + c1 * q2)
+    K1 = E * I / l1 * th1 + g * G1
+    K2 = E * I / l2 * th2 + g * G2
+    return M11, M12, M22, C1, C2, K1, K2
+
+
+@njit(cache=True)
+def drift(p, th1, th2, om1, om2):
+    """f = -M^-1 (C + K + D om) and M, for the law u = -M diag(1/r) v."""
+    M11, M12, M22, C1, C2, K1, K2 = terms(p, th1, th2, om1, om2)
+    r1 = -(C1 + K1 + p[9] * om1)
+    r2 = -(C2 + K2 + p[10] * om2)
+    det = M11 * M22 - M12 * M12
+    return (M22 * r1 - M12 * r2) / det, (M11 * r2 - M12 * r1) / det, M11, M12, M22

@@ -1,0 +1,99 @@
+"""The Result of one run, shaped like python-control's response objects."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+UNITS = {"t": "s", "yr1": "rad", "yr2": "rad", "dyr1": "rad/s", "dyr2": "rad/s", "theta1": "rad", "theta2": "rad",
+         "omega1": "rad/s", "omega2": "rad/s", "e1": "rad", "e2": "rad", "b_lo1": "rad", "b_hi1": "rad",
+         "b_lo2": "rad", "b_hi2": "rad", "eps1": "1", "eps2": "1", "z1": "1", "z2": "1", "s1": "1/s", "s2": "1/s",
+         "mu": "1/s", "violated1": "1", "violated2": "1", "u1": "N.m", "u2": "N.m", "d1": "N.m", "d2": "N.m"}
+STATUSES = ("ok", "tube_violated", "diverged", "failed")
+
+
+class Result:
+    """Time series (decimated by ``sim.record_every``), ``status`` in STATUSES with a ``message``,
+    the resolved ``scenario``, and ``metrics()`` computed on every control step."""
+
+    def __init__(self, series: pd.DataFrame, status: str, message: str, scenario, metrics: dict, method: str):
+        self.series, self.status, self.message = series, status, message
+        self.scenario, self._metrics, self.method = scenario, metrics, method
+
+    @property
+    def time(self) -> np.ndarray:
+        return self.series["t"].to_numpy()
+
+    @property
+    def success(self) -> bool:
+        return self.status in ("ok", "tube_violated")
+
+    def metrics(self) -> dict:
+        return dict(self._metrics)
+
+    def to_pandas(self) -> pd.DataFrame:
+        return self.series.copy()
+
+    def __repr__(self) -> str:
+        return f"Result({self.scenario.name!r}, status={self.status!r}, {len(self.series)} samples: {self.message})"
+
+    def to_parquet(self, path) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+        table = pa.Table.from_pandas(self.series, preserve_index=False)
+        meta = {b"crtube.units": json.dumps({c: UNITS.get(c, "1") for c in self.series.columns}).encode(),
+                b"crtube.status": self.status.encode(), b"crtube.message": self.message.encode(),
+                b"crtube.scenario": json.dumps(self.scenario.to_dict()).encode(),
+                b"crtube.metrics": json.dumps(self._metrics).encode(), b"crtube.method": self.method.encode()}
+        pq.write_table(table.replace_schema_metadata({**(table.schema.metadata or {}), **meta}), path)
+
+    @classmethod
+    def from_parquet(cls, path) -> "Result":
+        import pyarrow.parquet as pq
+
+        from .scenario import Scenario
+        table = pq.read_table(path)
+        meta = table.schema.metadata
+        sc = Scenario.from_dict(json.loads(meta[b"crtube.scenario"]))
+        return cls(table.to_pandas(), meta[b"crtube.status"].decode(), meta[b"crtube.message"].decode(), sc,
+                   json.loads(meta[b"crtube.metrics"]), meta[b"crtube.method"].decode())
+
+    @staticmethod
+    def units(path) -> dict:
+        import pyarrow.parquet as pq
+        return json.loads(pq.read_schema(path).metadata[b"crtube.units"])
+
+    def plot(self, path: str | Path | None = None):
+        """The paper's figures in one: tracking, error inside the tube, control input, weights."""
+        import matplotlib
+        if path is not None:
+            matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        df = self.series
+        fig, ax = plt.subplots(4, 2, figsize=(11, 10), sharex=True)
+        for i in (1, 2):
+            c = i - 1
+            ax[0, c].plot(df.t, df[f"yr{i}"], "k--", label="$y_r$")
+            ax[0, c].plot(df.t, df[f"theta{i}"], label=r"$\theta$")
+            ax[0, c].set_ylabel(f"joint {i} [rad]")
+            ax[1, c].fill_between(df.t, df[f"b_lo{i}"], df[f"b_hi{i}"], color="C2", alpha=0.25, label="tube")
+            ax[1, c].plot(df.t, df[f"e{i}"], "C3", label="e")
+            ax[1, c].set_ylabel(f"e{i} [rad]")
+            ax[2, c].plot(df.t, df[f"u{i}"], "C1")
+            ax[2, c].set_ylabel(f"u{i} [N.m]")
+            w = [col for col in df.columns if col.startswith("Wa_") and col.endswith(f"_{i}")]
+            if w:
+                ax[3, c].plot(df.t, df[w])
+            ax[3, c].set_ylabel(f"actor weights, joint {i}")
+            ax[3, c].set_xlabel("t [s]")
+        ax[0, 0].legend()
+        ax[1, 0].legend()
+        fig.suptitle(f"{self.scenario.name}: {self.scenario.controller['law']} — {self.status}")
+        fig.tight_layout()
+        if path is not None:
+            fig.savefig(path, dpi=110)
+            plt.close(fig)
+        return fig

@@ -1,0 +1,150 @@
+"""``simulate(scenario) -> Result``: one closed-loop co-simulation with the plant FMU."""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import json
+import time as _time
+
+import numpy as np
+import pandas as pd
+
+from crtube.fmu import loader
+
+from . import engine, metrics
+from .result import Result
+from .scenario import Scenario
+
+METHODS = ("fast", "fmpy")
+
+
+@functools.cache
+def _fast_loop():
+    """The compiled loop for this process's FMU binary. The extra CDLL handle keeps the library
+    mapped for the life of the process, so the addresses compiled into the loop stay valid."""
+    lib_path = loader.unzip_dir() / "binaries"
+    handle = ctypes.CDLL(str(next(lib_path.glob("*/ContinuumRobot.*"))))
+
+    class _Lib:
+        dll = handle
+
+    return handle, engine.make_fast_loop(engine._fmu_functions(_Lib))
+
+
+def _instantiate(prep: engine.Prepared):
+    sc = prep.scenario
+    vr = loader.value_references()
+    fmu = loader.instantiate(sc.sim["interface"], instance_name=sc.name)
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    for name, value in prep.plant.items():
+        if name == "mounting":
+            fmu.setInteger([vr[name]], [int(value)])
+        else:
+            fmu.setReal([vr[name]], [float(value)])
+    fmu.setReal([vr[n] for n in ("theta1", "theta2", "omega1", "omega2")], list(prep.x0))
+    if sc.sim["interface"] == "CoSimulation":
+        fmu.setReal([vr["max_step"]], [prep.h / prep.substeps])
+    fmu.exitInitializationMode()
+    if sc.sim["interface"] == "ModelExchange":
+        fmu.enterContinuousTimeMode()
+    return fmu, vr
+
+
+def simulate(scenario: Scenario | dict, *, method: str = "fast", duration: float | None = None) -> Result:
+    """Run one scenario. ``method="fmpy"`` uses the plain fmpy-API master (slow; the reference).
+    ``duration`` shortens the run without changing anything else. Never raises for a run that
+    diverges or leaves the tube: the Result carries the status."""
+    if method not in METHODS:
+        raise ValueError(f"method: {method!r} is not one of {', '.join(METHODS)}")
+    sc = scenario if isinstance(scenario, Scenario) else Scenario.from_dict(scenario)
+    if duration is not None:
+        sc = sc.with_overrides([f"sim.duration={float(duration)!r}"])
+    prep = engine.Prepared(sc)
+    started = _time.perf_counter()
+    fmu, vr = _instantiate(prep)
+    n_rec = prep.n_steps // prep.rec_every + 1
+    rec = np.full((n_rec, len(engine.record_columns(prep.neurons))), np.nan)
+    acc = metrics.new_accumulator(prep.n_steps * prep.h)
+    Wa = np.zeros((prep.neurons, 2))
+    Wc = np.zeros((prep.neurons, 2))
+    x = prep.x0.copy()
+    dist, ref = prep.dist, prep.ref
+    vr_in = np.array([vr[n] for n in ("tau1", "tau2", "d1", "d2")], dtype=np.uint32)
+    vr_x = np.array([vr[n] for n in ("theta1", "theta2", "omega1", "omega2")], dtype=np.uint32)
+    args = (prep.n_steps, prep.h, prep.substeps, x, vr_in, vr_x, prep.cp, prep.mp, ref.kind, ref.params,
+            ref.breaks, ref.coeffs, dist.sines, dist.steps, dist.torque, dist.torque_dt, dist.theta, dist.omega,
+            dist.meas_dt, dist.delay, dist.u_max, Wa, Wc, rec, prep.rec_every, acc, prep.settle_band, prep.e0,
+            prep.window_start)
+    me = sc.sim["interface"] == "ModelExchange"
+    try:
+        if method == "fast":
+            _, loop = _fast_loop()
+            code, k_stop = loop(fmu.component, me, *args)
+        else:
+            code, k_stop = _fmpy_loop(fmu, me, *args)
+    finally:
+        fmu.freeInstance()
+    wall = _time.perf_counter() - started
+    t_last = k_stop * prep.h
+    m = metrics.finalize(acc, prep.h, t_last, prep.e0)
+    rows = k_stop // prep.rec_every + 1
+    df = pd.DataFrame(rec[:rows], columns=engine.record_columns(prep.neurons))
+    if code == engine.DIVERGED:
+        status, message = "diverged", (f"diverged at t = {t_last:.6g} s: state beyond {engine.DIVERGENCE_LIMIT:g} "
+                                       "or not finite, or a non-finite torque was withheld")
+    elif code == engine.FAILED:
+        status, message = "failed", f"the plant FMU refused an input at t = {t_last:.6g} s"
+    elif m["tube_violations"]:
+        status, message = "tube_violated", (f"{m['tube_violations']} samples outside the tube "
+                                            f"(deepest {max(m['violation_depth_1'], m['violation_depth_2']):.3g} rad)")
+    else:
+        status, message = "ok", "completed inside the tube"
+    m["wall_time"] = wall
+    return Result(df, status, message, sc, m, method)
+
+
+def _fmpy_loop(fmu, me, n_steps, h, substeps, x, vr_in, vr_x, cp, mp, rk, rp, rb, rc, sines, steps, tn, tn_dt,
+               mn_th, mn_om, mn_dt, delay, u_max, Wa, Wc, rec, rec_every, acc, band, e0, t_ss):
+    """The reference master: fmpy's API for every plant call, the same compiled controller side."""
+    from fmpy.fmi1 import FMICallException
+    P = ctypes.POINTER(ctypes.c_double)
+    n = Wa.shape[0]
+    phi, mon = np.zeros(max(n, 1)), np.zeros(len(engine.law.MONITOR))
+    yr, dyr, ddyr, u, d = (np.zeros(2) for _ in range(5))
+    hist = np.zeros((delay + 1, 4))
+    ks = [np.zeros(4) for _ in range(4)]
+    vin, vx = [int(v) for v in vr_in], [int(v) for v in vr_x]
+    dt = h / substeps
+    for k in range(n_steps + 1):
+        bad = engine._controller_side(k, h, x, hist, cp, mp, rk, rp, rb, rc, sines, steps, tn, tn_dt, mn_th, mn_om,
+                                      mn_dt, delay, u_max, Wa, Wc, phi, mon, yr, dyr, ddyr, u, d, acc, band, e0,
+                                      t_ss)
+        if k % rec_every == 0:
+            engine._record(rec, k // rec_every, k * h, x, yr, dyr, mon, u, d, Wa, Wc, n)
+        if bad:
+            return engine.DIVERGED, k
+        if k == n_steps:
+            break
+        try:
+            fmu.setReal(vin, [u[0], u[1], d[0], d[1]])
+            t = k * h
+            if me:
+                for sub in range(substeps):
+                    fmu.setTime(t + sub * dt)
+                    y = x
+                    for j, frac in enumerate((0.5, 0.5, 1.0, None)):
+                        fmu.setContinuousStates(np.ascontiguousarray(y).ctypes.data_as(P), 4)
+                        fmu.getDerivatives(ks[j].ctypes.data_as(P), 4)
+                        if frac is not None:
+                            y = x + (dt / 2.0 if frac == 0.5 else dt) * ks[j]
+                    x[:] = x + (dt / 6.0) * (ks[0] + 2.0 * ks[1] + 2.0 * ks[2] + ks[3])
+            else:
+                fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+                x[:] = fmu.getReal(vx)
+        except FMICallException:
+            return engine.DIVERGED, k
+        if not np.all(np.abs(x) < engine.DIVERGENCE_LIMIT):
+            return engine.DIVERGED, k + 1
+    return engine.OK, n_steps

@@ -1,0 +1,157 @@
+"""The controller and the sampled-data co-simulation: the paper's cases, both masters, derivatives."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from crtube.controller import Result, Scenario, law, nominal, paper_case, simulate
+
+
+@pytest.fixture(scope="module")
+def case1():
+    return simulate(paper_case(1), duration=2.0)
+
+
+def test_paper_case_1_stays_in_tube_and_settles_before_Tp(case1):
+    m = case1.metrics()
+    assert case1.status == "ok", case1.message
+    assert m["tube_violations"] == 0
+    assert m["settling_time_1"] < 0.25 and m["settling_time_2"] < 0.25
+    assert m["overshoot_1"] == 0.0 and m["overshoot_2"] == 0.0
+    assert m["max_abs_u"] == pytest.approx(8.07, abs=0.01)  # gamma * s(0), the prototype's figure
+    print(f"case 1: settling {m['settling_time_1']:.4f} / {m['settling_time_2']:.4f} s, "
+          f"min margin {min(m['min_margin_1'], m['min_margin_2']):.3g} rad, max|u| {m['max_abs_u']:.3f} N.m")
+
+
+@pytest.mark.parametrize("case,Tp", [(2, 0.25), (3, 0.5)])
+def test_paper_cases_2_and_3_through_every_slope_change(case, Tp):
+    r = simulate(paper_case(case))
+    m = r.metrics()
+    assert r.status == "ok", r.message
+    assert m["tube_violations"] == 0
+    assert m["settling_time_1"] < Tp and m["settling_time_2"] < Tp
+    print(f"case {case}: settling {m['settling_time_1']:.4f} / {m['settling_time_2']:.4f} s")
+
+
+def test_fast_path_equals_plain_fmpy_master():
+    sc = paper_case(1)
+    fast = simulate(sc, duration=0.02).to_pandas()
+    ref = simulate(sc, duration=0.02, method="fmpy").to_pandas()
+    for col in fast.columns:
+        a, b = fast[col].to_numpy(), ref[col].to_numpy()
+        assert np.all(np.abs(a - b) <= 1e-12 * max(1.0, np.abs(b).max())), col
+
+
+def test_cosimulation_interface_matches_model_exchange():
+    me = simulate(paper_case(1), duration=0.05).to_pandas()
+    cs = simulate(paper_case(1).with_overrides(["sim.interface=\"CoSimulation\""]), duration=0.05).to_pandas()
+    np.testing.assert_allclose(cs["theta1"], me["theta1"], rtol=0, atol=1e-13)
+
+
+def test_nominal_model_matches_the_fmu(plant, vr):
+    import ctypes
+    rng = np.random.default_rng(7)
+    fmu = plant("ModelExchange")
+    p = nominal.parameter_vector()
+    P = lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+    for th in [(0.0, 0.0), (1e-9, -1e-9), (0.4, 0.0), *rng.uniform(-3, 3, (8, 2))]:
+        om = rng.uniform(-10, 10, 2)
+        x, dx = np.array([*th, *om]), np.zeros(4)
+        fmu.setReal([vr["tau1"], vr["tau2"]], [0.0, 0.0])
+        fmu.setContinuousStates(P(x), 4)
+        fmu.getDerivatives(P(dx), 4)
+        f1, f2, *_ = nominal.drift(p, th[0], th[1], om[0], om[1])
+        np.testing.assert_allclose([f1, f2], dx[2:], rtol=1e-12, atol=1e-12 * np.abs(dx[2:]).max())
+
+
+def _fd(f, t, h=1e-6):
+    return (f(t + h) - f(t - h)) / (2 * h)
+
+
+def test_tube_and_gain_derivatives_match_finite_differences():
+    for t in (0.0 + 1e-3, 0.05, 0.2, 0.24):
+        q = lambda s: law.tube_q(s, 2.0, 0.01, 1.0, 0.25)[0]
+        dq = lambda s: law.tube_q(s, 2.0, 0.01, 1.0, 0.25)[1]
+        _, d1, d2 = law.tube_q(t, 2.0, 0.01, 1.0, 0.25)
+        assert d1 == pytest.approx(_fd(q, t, 1e-6), rel=1e-6)
+        assert d2 == pytest.approx(_fd(dq, t, 1e-6), rel=1e-5)
+        _, r1, r2 = law.funnel_q(t, 0.5, 0.01, 10.0)
+        assert r1 == pytest.approx(_fd(lambda s: law.funnel_q(s, 0.5, 0.01, 10.0)[0], t), rel=1e-7)
+        assert r2 == pytest.approx(_fd(lambda s: law.funnel_q(s, 0.5, 0.01, 10.0)[1], t), rel=1e-7)
+    cp = paper_case(1).controller_vector()
+    for t in (0.1, 0.2):
+        assert law.gain(cp, t)[1] == pytest.approx(_fd(lambda s: law.gain(cp, s)[0], t), rel=1e-7)
+
+
+def test_error_transformation_derivatives_match_finite_differences():
+    """Along a smooth path e(t) inside the tube, dz/dt, dr/dt and d omega/dt are the time derivatives."""
+    cp = paper_case(1).controller_vector()
+
+    def parts(t):
+        b_lo, _, db_lo, ddb_lo, w, dw, ddw = law.bounds(cp, 0, t)
+        eps, deps = 0.5 + 0.3 * math.sin(7 * t), 2.1 * math.cos(7 * t)  # a path inside the tube
+        return law.transform(b_lo + eps * w, db_lo + deps * w + eps * dw, b_lo, db_lo, ddb_lo, w, dw, ddw, 1e-6)
+
+    for t in (0.02, 0.08, 0.15):
+        eps, z, dz, r, dr, om, dom = parts(t)
+        assert 0 < eps < 1
+        assert dz == pytest.approx(_fd(lambda s: parts(s)[1], t), rel=1e-6)
+        assert dr == pytest.approx(_fd(lambda s: parts(s)[3], t), rel=1e-6)
+        assert dom == pytest.approx(_fd(lambda s: parts(s)[5], t), rel=1e-5)
+
+
+@pytest.mark.parametrize("settings,fragment", [
+    (["initial.theta=[0.9, 0.0]"], "e1(0) = 0.7 rad is outside the tube"),
+    (["controller.Tp=0.0"], "controller.Tp: 0.0 must be > 0"),
+    (["controller.lambda_lo=-1"], "controller.lambda_lo"),
+    (["sim.h=0.002"], "(gamma + mu_max)*h"),
+    (["controller.law=\"nonsense\""], "controller.law"),
+    (["controller.nonsense=1"], "controller.nonsense: unknown field"),
+    (["controller.sigma=nan"], "controller.sigma: nan is not finite"),
+    (["plant.m1=-0.01"], "plant.m1"),
+])
+def test_bad_scenarios_are_refused_naming_the_field(settings, fragment):
+    with pytest.raises(ValueError) as exc:
+        paper_case(1).with_overrides(settings)
+    assert fragment in str(exc.value)
+
+
+def test_q0_auto_admits_any_initial_error():
+    sc = paper_case(1).with_overrides(["initial.theta=[0.7, -0.5]", "controller.q0=\"auto\""])
+    r = simulate(sc, duration=0.5)
+    assert r.status == "ok", r.message
+
+
+def test_divergence_is_a_status_not_an_exception():
+    sc = paper_case(1).with_overrides(["sim.h=2e-4", "controller.mu_max=100", "controller.gamma_a=100",
+                                       "controller.gamma_c=100", "plant.E=2.1e13"])
+    r = simulate(sc, duration=1.0)
+    assert r.status in ("diverged", "tube_violated")
+    assert np.all(np.isfinite(r.to_pandas()[["u1", "u2"]].dropna()))
+
+
+def test_result_round_trips_through_parquet(case1, tmp_path):
+    path = tmp_path / "run.parquet"
+    case1.to_parquet(path)
+    back = Result.from_parquet(path)
+    assert back.status == case1.status and back.metrics() == pytest.approx(case1.metrics(), nan_ok=True)
+    assert back.to_pandas().equals(case1.to_pandas())
+    assert Result.units(path)["u1"] == "N.m"
+
+
+def test_cli_simulate(tmp_path):
+    import json
+
+    from click.testing import CliRunner
+
+    from crtube.cli.main import cli
+    out = CliRunner().invoke(cli, ["simulate", "--case", "paper1", "--set", "sim.duration=0.3", "--metrics", "-",
+                                   "--out", str(tmp_path / "r.parquet"), "--plot", str(tmp_path / "r.png")])
+    assert out.exit_code == 0, out.output
+    m = json.loads(out.stdout)
+    assert m["tube_violations"] == 0 and (tmp_path / "r.png").stat().st_size > 10_000
+    bad = CliRunner().invoke(cli, ["simulate", "--case", "paper1", "--set", "controller.Tp=-1"])
+    assert bad.exit_code == 2 and "controller.Tp" in bad.output
