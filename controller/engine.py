@@ -54,7 +54,7 @@ class Prepared:
 
 @njit(cache=True)
 def _controller_side(k, h, x, hist, cp, mp, rk, rp, rb, rc, dist_sines, dist_steps, tn, tn_dt, mn_th, mn_om,
-                     mn_dt, delay, u_max, Wa, Wc, phi, mon, yr, dyr, ddyr, u, d, acc, band, e0, t_ss):
+                     mn_dt, delay, u_max, Wa, Wc, phi, mon, yr, dyr, ddyr, u, d, meas, acc, band, e0, t_ss):
     """Reference, measurement, control, saturation, disturbance and metrics at t_k = k h.
     Returns 0, or 1 when u is not finite (nothing is sent to the plant then)."""
     t = k * h
@@ -64,8 +64,8 @@ def _controller_side(k, h, x, hist, cp, mp, rk, rp, rb, rc, dist_sines, dist_ste
     for j in range(4):
         hist[slot, j] = x[j]
     old = (k - delay) % (delay + 1) if k >= delay else 0
-    th = np.empty(2)
-    om = np.empty(2)
+    th = meas[:2]
+    om = meas[2:]
     for i in range(2):
         th[i] = hist[old, i] + _interp(mn_th, mn_dt, t, i)
         om[i] = hist[old, 2 + i] + _interp(mn_om, mn_dt, t, i)
@@ -145,12 +145,14 @@ def make_fast_loop(fns):
         mon = np.zeros(len(law.MONITOR))
         yr, dyr, ddyr, u, d = np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2)
         hist = np.zeros((delay + 1, 4))
+        meas = np.zeros(4)
         inputs = np.zeros(4)
         k1, k2, k3, k4, y = np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4)
         dt = h / substeps
         for k in range(n_steps + 1):
             bad = _controller_side(k, h, x, hist, cp, mp, rk, rp, rb, rc, sines, steps, tn, tn_dt, mn_th, mn_om,
-                                   mn_dt, delay, u_max, Wa, Wc, phi, mon, yr, dyr, ddyr, u, d, acc, band, e0, t_ss)
+                                   mn_dt, delay, u_max, Wa, Wc, phi, mon, yr, dyr, ddyr, u, d, meas, acc, band, e0,
+                                   t_ss)
             if k % rec_every == 0:
                 _record(rec, k // rec_every, k * h, x, yr, dyr, mon, u, d, Wa, Wc, n)
             if bad:

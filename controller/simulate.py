@@ -113,14 +113,14 @@ def _fmpy_loop(fmu, me, n_steps, h, substeps, x, vr_in, vr_x, cp, mp, rk, rp, rb
     n = Wa.shape[0]
     phi, mon = np.zeros(max(n, 1)), np.zeros(len(engine.law.MONITOR))
     yr, dyr, ddyr, u, d = (np.zeros(2) for _ in range(5))
-    hist = np.zeros((delay + 1, 4))
+    hist, meas = np.zeros((delay + 1, 4)), np.zeros(4)
     ks = [np.zeros(4) for _ in range(4)]
     vin, vx = [int(v) for v in vr_in], [int(v) for v in vr_x]
     dt = h / substeps
     for k in range(n_steps + 1):
         bad = engine._controller_side(k, h, x, hist, cp, mp, rk, rp, rb, rc, sines, steps, tn, tn_dt, mn_th, mn_om,
-                                      mn_dt, delay, u_max, Wa, Wc, phi, mon, yr, dyr, ddyr, u, d, acc, band, e0,
-                                      t_ss)
+                                      mn_dt, delay, u_max, Wa, Wc, phi, mon, yr, dyr, ddyr, u, d, meas, acc, band,
+                                      e0, t_ss)
         if k % rec_every == 0:
             engine._record(rec, k // rec_every, k * h, x, yr, dyr, mon, u, d, Wa, Wc, n)
         if bad:
