@@ -15,6 +15,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .jit import hot
+
 from . import law, metrics, references
 from .scenario import Scenario
 
@@ -52,7 +54,7 @@ class Prepared:
         self.window_start = metrics.steady_window_start(self.n_steps * self.h)
 
 
-@njit(cache=True)
+@hot
 def _controller_side(k, h, x, hist, cp, mp, rk, rp, rb, rc, dist_sines, dist_steps, tn, tn_dt, mn_th, mn_om,
                      mn_dt, delay, u_max, Wa, Wc, phi, mon, yr, dyr, ddyr, u, d, meas, acc, band, e0, t_ss):
     """Reference, measurement, control, saturation, disturbance and metrics at t_k = k h.
@@ -83,11 +85,11 @@ def _controller_side(k, h, x, hist, cp, mp, rk, rp, rb, rc, dist_sines, dist_ste
         if t >= dist_steps[j, 1]:
             d[int(dist_steps[j, 0]) - 1] += dist_steps[j, 2]
     # metrics judge the true state against the tube, every step (mon holds the measured errors)
-    metrics.accumulate(acc, cp, t, h, x, yr, dyr, u, band, e0, t_ss)
+    metrics.accumulate(acc, cp, t, h, x, yr, dyr, u, mon, band, e0, t_ss)
     return 0
 
 
-@njit(cache=True)
+@hot
 def _interp(samples, dt, t, i):
     if samples.shape[0] == 0:
         return 0.0
@@ -99,7 +101,7 @@ def _interp(samples, dt, t, i):
     return samples[j, i] * (1.0 - w) + samples[j + 1, i] * w
 
 
-@njit(cache=True)
+@hot
 def _record(rec, row, t, x, yr, dyr, mon, u, d, Wa, Wc, n):
     rec[row, 0] = t
     rec[row, 1], rec[row, 2], rec[row, 3], rec[row, 4] = yr[0], yr[1], dyr[0], dyr[1]
@@ -115,6 +117,30 @@ def _record(rec, row, t, x, yr, dyr, mon, u, d, Wa, Wc, n):
         for i in range(2):
             rec[row, c + 2 * k + i] = Wa[k, i]
             rec[row, c + 2 * n + 2 * k + i] = Wc[k, i]
+
+
+WORKSPACE = (len(law.MONITOR), 2, 2, 2, 2, 2, 4, 4, 4, 4, 4, 4, 4)  # after phi: mon, yr, ..., y
+
+
+def workspace(neurons: int, delay: int) -> tuple[np.ndarray, np.ndarray]:
+    """Scratch memory of one run, allocated here so the compiled loop allocates nothing."""
+    return np.zeros(max(neurons, 1) + sum(WORKSPACE)), np.zeros((delay + 1, 4))
+
+
+N_MONITOR = len(law.MONITOR)
+
+
+def workspace_views(ws, n):
+    """Views of the scratch array: phi, mon, yr, dyr, ddyr, u, d, meas, inputs, k1..k4, y.
+    Plain Python for the fmpy master, compiled as ``_workspace`` for the fast loop."""
+    n = max(n, 1)
+    o = n + N_MONITOR
+    return (ws[:n], ws[n:o], ws[o:o + 2], ws[o + 2:o + 4], ws[o + 4:o + 6], ws[o + 6:o + 8], ws[o + 8:o + 10],
+            ws[o + 10:o + 14], ws[o + 14:o + 18], ws[o + 18:o + 22], ws[o + 22:o + 26], ws[o + 26:o + 30],
+            ws[o + 30:o + 34], ws[o + 34:o + 38])
+
+
+_workspace = hot(workspace_views)
 
 
 def _fmu_functions(fmu):
@@ -137,17 +163,11 @@ def make_fast_loop(fns):
     set_x, get_dx, do_step, set_time = (fns["fmi2SetContinuousStates"], fns["fmi2GetDerivatives"],
                                         fns["fmi2DoStep"], fns["fmi2SetTime"])
 
-    @njit
+    @njit(_nrt=False)
     def loop(comp, me, n_steps, h, substeps, x, vr_in, vr_x, cp, mp, rk, rp, rb, rc, sines, steps, tn, tn_dt,
-             mn_th, mn_om, mn_dt, delay, u_max, Wa, Wc, rec, rec_every, acc, band, e0, t_ss):
+             mn_th, mn_om, mn_dt, delay, u_max, Wa, Wc, rec, rec_every, acc, band, e0, t_ss, ws, hist):
         n = Wa.shape[0]
-        phi = np.zeros(max(n, 1))
-        mon = np.zeros(len(law.MONITOR))
-        yr, dyr, ddyr, u, d = np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2)
-        hist = np.zeros((delay + 1, 4))
-        meas = np.zeros(4)
-        inputs = np.zeros(4)
-        k1, k2, k3, k4, y = np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4)
+        phi, mon, yr, dyr, ddyr, u, d, meas, inputs, k1, k2, k3, k4, y = _workspace(ws, n)
         dt = h / substeps
         for k in range(n_steps + 1):
             bad = _controller_side(k, h, x, hist, cp, mp, rk, rp, rb, rc, sines, steps, tn, tn_dt, mn_th, mn_om,

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from .jit import hot
 
 from . import nominal
 
@@ -36,7 +36,7 @@ globals().update({f"O_{name}": i for i, name in enumerate(MONITOR)})
 MAX_NEURONS = 64
 
 
-@njit(cache=True)
+@hot
 def csch_coth(x):
     """csch x and coth x through exp(-x): no overflow, and both fall smoothly to (0, 1)."""
     w = math.exp(-x)
@@ -44,7 +44,7 @@ def csch_coth(x):
     return 2.0 * w / (1.0 - w2), (1.0 + w2) / (1.0 - w2)
 
 
-@njit(cache=True)
+@hot
 def tube_q(t, q0, q_inf, alpha, Tc):
     """q, dq/dt, d2q/dt2 of the monotone tube q = csch(q0 + alpha t/(Tc - t)) + q_inf."""
     if t >= Tc:
@@ -59,14 +59,14 @@ def tube_q(t, q0, q_inf, alpha, Tc):
     return cs + q_inf, -cs * ct * dP, cs * (ct * ct + cs * cs) * dP * dP - cs * ct * ddP
 
 
-@njit(cache=True)
+@hot
 def funnel_q(t, rho0, rho_inf, a):
     """rho, its derivatives, of the exponential funnel (rho0 - rho_inf) exp(-a t) + rho_inf."""
     x = (rho0 - rho_inf) * math.exp(-a * t)
     return x + rho_inf, -a * x, a * a * x
 
 
-@njit(cache=True)
+@hot
 def bounds(cp, i, t):
     """b_lo, b_hi and (d/dt, d2/dt2) of b_lo and of the width for joint i (0 or 1)."""
     lo, hi = cp[I_lambda_lo], cp[I_lambda_hi]
@@ -83,7 +83,7 @@ def bounds(cp, i, t):
     return b_lo, b_lo + width, dshift - lo * dq, ddshift - lo * ddq, width, (lo + hi) * dq, (lo + hi) * ddq
 
 
-@njit(cache=True)
+@hot
 def transform(e, de, b_lo, db_lo, ddb_lo, w, dw, ddw, eps_min):
     """Error transformation: eps (raw), z, dz/dt, r, dr/dt, omega, d omega/dt.
 
@@ -101,7 +101,7 @@ def transform(e, de, b_lo, db_lo, ddb_lo, w, dw, ddw, eps_min):
     return eps_raw, z, dz, r, dr, om, dom
 
 
-@njit(cache=True)
+@hot
 def gain(cp, t):
     """Prescribed-time gain mu and d mu/dt: sigma/(Tp - t) capped at mu_max, delta after Tp."""
     if cp[I_law] == CONST_MU:
@@ -116,7 +116,7 @@ def gain(cp, t):
     return mu, cp[I_sigma] / (d * d)
 
 
-@njit(cache=True)
+@hot
 def rbf(cp, s1, s2, phi):
     """phi_k = exp(-|s - m_k|^2 / rho^2), centres m_k = c_k (1, 1), c_k evenly in [-1, 1]."""
     n = int(cp[I_neurons])
@@ -128,7 +128,7 @@ def rbf(cp, s1, s2, phi):
         phi[k] = math.exp(-((x1 - c) ** 2 + (x2 - c) ** 2) / rho2)
 
 
-@njit(cache=True)
+@hot
 def _smc_reaching(cp, sv):
     """Predefined-time reaching law (Sanchez-Torres et al. 2018 class), tanh-smoothed sign."""
     p, T, k, phi = cp[I_smc_p], cp[I_smc_T], cp[I_smc_k], cp[I_smc_phi]
@@ -136,7 +136,7 @@ def _smc_reaching(cp, sv):
     return -(1.0 / (p * T)) * math.exp(a ** p) * a ** (1.0 - p) * math.tanh(sv / phi) - k * sv
 
 
-@njit(cache=True)
+@hot
 def _joint(cp, i, t, law, e, de, mu, dmu, f, ddyr, mon):
     """Boundary, transformation and sliding variable of joint i: returns (s, r, v/r), where v/r
     is the model-based part of the law without the RL term."""
@@ -167,7 +167,7 @@ def _joint(cp, i, t, law, e, de, mu, dmu, f, ddyr, mon):
     return sv, r, -v / r
 
 
-@njit(cache=True)
+@hot
 def control(cp, mp, h, t, th, om, yr, dyr, ddyr, Wa, Wc, phi, mon, learn):
     """One control step: returns (u1, u2) and fills ``mon``; with ``learn`` the actor and critic
     weights take one forward-Euler step of length h (a digital controller's update).

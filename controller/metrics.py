@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from .jit import hot
 
 from . import law
 
@@ -42,8 +42,9 @@ def new_accumulator(t_end: float) -> np.ndarray:
     return acc
 
 
-@njit(cache=True)
-def accumulate(acc, cp, t, h, x, yr, dyr, u, band, e0, t_ss):
+@hot
+def accumulate(acc, cp, t, h, x, yr, dyr, u, mon, band, e0, t_ss):
+    """One step; the tube bounds at t come from the law's monitor vector (computed once)."""
     nj = 11
     held = t < acc[2 * nj + 7] - 0.5 * h  # the last sample's u is never applied
     for i in range(2):
@@ -65,7 +66,7 @@ def accumulate(acc, cp, t, h, x, yr, dyr, u, band, e0, t_ss):
         else:
             over = a - band
         acc[o + 5] = max(acc[o + 5], over)
-        b_lo, b_hi, _, _, _, _, _ = law.bounds(cp, i, t)
+        b_lo, b_hi = mon[law.O_b_lo1 + 2 * i], mon[law.O_b_hi1 + 2 * i]
         margin = min(e - b_lo, b_hi - e)
         if margin <= 0.0 or not math.isfinite(e):
             acc[o + 6] += 1.0

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from .jit import hot
 
 PARAMS = ("l1", "l2", "m1", "m2", "E", "I", "J1", "J2", "g", "b1", "b2", "mounting")
 DEFAULTS = {"l1": 0.3, "l2": 0.3, "m1": 0.01, "m2": 0.01, "E": 2.1e11, "I": 3.97e-12, "J1": 0.0, "J2": 0.0,
@@ -22,12 +22,12 @@ def parameter_vector(values: dict | None = None) -> np.ndarray:
     return np.array([float(merged[k]) for k in PARAMS])
 
 
-@njit(cache=True)
+@hot
 def _series(t2, c0, c1, c2, c3, c4, c5, c6, c7, c8, c9):
     return c0 + t2 * (c1 + t2 * (c2 + t2 * (c3 + t2 * (c4 + t2 * (c5 + t2 * (c6 + t2 * (c7 + t2 * (c8 + t2 * c9))))))))
 
 
-@njit(cache=True)
+@hot
 def kernels(t):
     """alpha, beta, alpha', beta' of (1 - cos t)/t^2 and (t - sin t)/t^2, exact through 0."""
     if abs(t) < 0.5:
@@ -54,7 +54,7 @@ def kernels(t):
     return a, b, da, db
 
 
-@njit(cache=True)
+@hot
 def terms(p, th1, th2, om1, om2):
     """(M11, M12, M22, C1, C2, K1, K2) of the nominal model."""
     l1, l2, m1, m2, E, I, J1, J2, g = p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8]
@@ -89,7 +89,7 @@ def terms(p, th1, th2, om1, om2):
     return M11, M12, M22, C1, C2, K1, K2
 
 
-@njit(cache=True)
+@hot
 def drift(p, th1, th2, om1, om2):
     """f = -M^-1 (C + K + D om) and M, for the law u = -M diag(1/r) v."""
     M11, M12, M22, C1, C2, K1, K2 = terms(p, th1, th2, om1, om2)

@@ -10,7 +10,7 @@ import math
 from pathlib import Path
 
 import numpy as np
-from numba import njit
+from .jit import hot
 
 SINE, STEP_RAMP, MULTISINE, MIN_JERK, TABLE = range(5)
 KINDS = {"sine": SINE, "step_ramp": STEP_RAMP, "multisine": MULTISINE, "min_jerk": MIN_JERK, "table": TABLE}
@@ -77,7 +77,7 @@ def table_reference(path: Path) -> Reference:
     return Reference(TABLE, [t[0], t[-1]], breaks=spline.x, coeffs=np.transpose(spline.c, (1, 0, 2)))
 
 
-@njit(cache=True)
+@hot
 def evaluate(kind, p, breaks, coeffs, t, yr, dyr, ddyr):
     if kind == SINE:
         s, c = math.sin(p[3] * t), math.cos(p[3] * t)

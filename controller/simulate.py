@@ -76,7 +76,7 @@ def simulate(scenario: Scenario | dict, *, method: str = "fast", duration: float
     args = (prep.n_steps, prep.h, prep.substeps, x, vr_in, vr_x, prep.cp, prep.mp, ref.kind, ref.params,
             ref.breaks, ref.coeffs, dist.sines, dist.steps, dist.torque, dist.torque_dt, dist.theta, dist.omega,
             dist.meas_dt, dist.delay, dist.u_max, Wa, Wc, rec, prep.rec_every, acc, prep.settle_band, prep.e0,
-            prep.window_start)
+            prep.window_start, *engine.workspace(prep.neurons, dist.delay))
     me = sc.sim["interface"] == "ModelExchange"
     try:
         if method == "fast":
@@ -106,15 +106,12 @@ def simulate(scenario: Scenario | dict, *, method: str = "fast", duration: float
 
 
 def _fmpy_loop(fmu, me, n_steps, h, substeps, x, vr_in, vr_x, cp, mp, rk, rp, rb, rc, sines, steps, tn, tn_dt,
-               mn_th, mn_om, mn_dt, delay, u_max, Wa, Wc, rec, rec_every, acc, band, e0, t_ss):
+               mn_th, mn_om, mn_dt, delay, u_max, Wa, Wc, rec, rec_every, acc, band, e0, t_ss, ws, hist):
     """The reference master: fmpy's API for every plant call, the same compiled controller side."""
     from fmpy.fmi1 import FMICallException
     P = ctypes.POINTER(ctypes.c_double)
     n = Wa.shape[0]
-    phi, mon = np.zeros(max(n, 1)), np.zeros(len(engine.law.MONITOR))
-    yr, dyr, ddyr, u, d = (np.zeros(2) for _ in range(5))
-    hist, meas = np.zeros((delay + 1, 4)), np.zeros(4)
-    ks = [np.zeros(4) for _ in range(4)]
+    phi, mon, yr, dyr, ddyr, u, d, meas, _, *ks, _ = engine.workspace_views(ws, n)
     vin, vx = [int(v) for v in vr_in], [int(v) for v in vr_x]
     dt = h / substeps
     for k in range(n_steps + 1):

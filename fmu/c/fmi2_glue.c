@@ -78,7 +78,8 @@ static void log_msg(Instance *in, fmi2Status status, unsigned cat, const char *f
 
 static fmi2Status check_mode(Instance *in, int allowed, const char *fn) {
     if (in->s.mode & allowed) {
-        log_msg(in, fmi2OK, CAT_CALLS, "%s", fn);
+        /* tested here, not in log_msg: a varargs call on every FMI call costs a tenth of an RK4 step */
+        if (in->log_mask & CAT_CALLS) log_msg(in, fmi2OK, CAT_CALLS, "%s", fn);
         return fmi2OK;
     }
     static const char *const names[] = {"instantiated", "initialization", "event", "continuous-time",

@@ -10,58 +10,60 @@
 #pragma GCC optimize("fp-contract=off")
 #endif
 
-#define SERIES_TERMS 12
-
-/* Taylor coefficients in t^2 (see docs/plant-model.md):
- * alpha = sum A[n] t^2n, beta = t sum B[n] t^2n, alpha' = t sum DA[n] t^2n, beta' = sum DB[n] t^2n. */
-static const double A[SERIES_TERMS] = {
+/* Taylor coefficients in t^2 (see docs/plant-model.md), for |t| < 1:
+ * alpha = sum A[n] t^2n, beta = t sum B[n] t^2n, alpha' = t sum DA[n] t^2n, beta' = sum DB[n] t^2n.
+ * Nine terms: the first one left out is below 3e-18 of the sum, so the series is exact in double. */
+static const double A[9] = {
     0.5, -0.041666666666666664, 0.001388888888888889, -2.48015873015873e-05,
     2.755731922398589e-07, -2.08767569878681e-09, 1.1470745597729725e-11,
-    -4.779477332387385e-14, 1.5619206968586225e-16, -4.110317623312165e-19,
-    8.896791392450574e-22, -1.6117375710961184e-24};
-static const double B[SERIES_TERMS] = {
+    -4.779477332387385e-14, 1.5619206968586225e-16};
+static const double B[9] = {
     0.16666666666666666, -0.008333333333333333, 0.0001984126984126984,
     -2.7557319223985893e-06, 2.505210838544172e-08, -1.6059043836821613e-10,
-    7.647163731819816e-13, -2.8114572543455206e-15, 8.22063524662433e-18,
-    -1.9572941063391263e-20, 3.868170170630684e-23, -6.446950284384474e-26};
-static const double DA[SERIES_TERMS] = {
+    7.647163731819816e-13, -2.8114572543455206e-15, 8.22063524662433e-18};
+static const double DA[9] = {
     -0.08333333333333333, 0.005555555555555556, -0.00014880952380952382,
     2.204585537918871e-06, -2.08767569878681e-08, 1.376489471727567e-10,
-    -6.691268265342339e-13, 2.499073114973796e-15, -7.398571721961897e-18,
-    1.7793582784901146e-20, -3.54582265641146e-23, 5.951031031739514e-26};
-static const double DB[SERIES_TERMS] = {
+    -6.691268265342339e-13, 2.499073114973796e-15, -7.398571721961897e-18};
+static const double DB[9] = {
     0.16666666666666666, -0.025, 0.000992063492063492, -1.9290123456790123e-05,
     2.2546897546897547e-07, -1.7664948220503776e-09, 9.941312851365761e-12,
-    -4.217185881518281e-14, 1.3975079919261362e-16, -3.7188588020443397e-19,
-    8.123157358324437e-22, -1.482798565408429e-24};
+    -4.217185881518281e-14, 1.3975079919261362e-16};
 
-static double horner(const double *c, double t2) {
-    double r = c[SERIES_TERMS - 1];
-    for (int n = SERIES_TERMS - 2; n >= 0; n--) r = r * t2 + c[n];
-    return r;
+/* Estrin's scheme: the same polynomial as Horner's rule, in a quarter of its dependency chain
+ * (this runs 16 times per RK4 step). */
+static double poly8(const double *c, double x) {
+    double x2 = x * x, x4 = x2 * x2;
+    double p01 = c[0] + c[1] * x, p23 = c[2] + c[3] * x, p45 = c[4] + c[5] * x, p67 = c[6] + c[7] * x;
+    return (p01 + x2 * p23) + x4 * ((p45 + x2 * p67) + x4 * c[8]);
 }
 
-void robot_kernel(double t, RobotKernel *k) {
-    k->s = sin(t);
-    k->c = cos(t);
+/* Everything but sin and cos of the angle: section 2's kernel in M, C and K needs no more. */
+static void kernel_shape(double t, RobotKernel *k) {
     if (fabs(t) < 1.0) {
         /* The closed forms of beta, alpha', beta' lose ~6 eps/t^2 to cancellation. */
         double t2 = t * t;
-        k->a = horner(A, t2);
-        k->b = t * horner(B, t2);
-        k->da = t * horner(DA, t2);
-        k->db = horner(DB, t2);
+        k->a = poly8(A, t2);
+        k->b = t * poly8(B, t2);
+        k->da = t * poly8(DA, t2);
+        k->db = poly8(DB, t2);
     } else {
-        double h = sin(0.5 * t);
+        double h = sin(0.5 * t), st = sin(t);
         k->a = 2.0 * h * h / (t * t);
-        k->b = (t - k->s) / (t * t);
-        k->da = (k->s / t - 2.0 * k->a) / t;
+        k->b = (t - st) / (t * t);
+        k->da = (st / t - 2.0 * k->a) / t;
         k->db = k->a - 2.0 * k->b / t;
     }
     k->p = 1.0 - k->a - t * k->b;
     k->q = k->b - t * k->a;
     k->dp = -k->da - k->b - t * k->db;
     k->dq = k->db - k->a - t * k->da;
+}
+
+void robot_kernel(double t, RobotKernel *k) {
+    kernel_shape(t, k);
+    k->s = sin(t);
+    k->c = cos(t);
 }
 
 static void mass_from_kernels(const RobotParams *p, double t2, const RobotKernel *k1,
@@ -145,7 +147,7 @@ int robot_acceleration(const RobotParams *p, const double th[2], const double om
     RobotKernel k1, k2;
     double M[3], dM[5], C[2], K[2];
     robot_kernel(th[0], &k1);
-    robot_kernel(th[1], &k2);
+    kernel_shape(th[1], &k2);
     mass_from_kernels(p, th[1], &k1, &k2, M);
     gradient_from_kernels(p, th[1], &k1, &k2, dM);
     coriolis_from_gradient(dM, om, C);
