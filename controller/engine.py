@@ -56,7 +56,8 @@ class Prepared:
 
 @hot
 def _controller_side(k, h, x, hist, cp, mp, rk, rp, rb, rc, dist_sines, dist_steps, tn, tn_dt, mn_th, mn_om,
-                     mn_dt, delay, u_max, Wa, Wc, phi, mon, yr, dyr, ddyr, u, d, meas, acc, band, e0, t_ss):
+                     mn_dt, delay, u_max, Wa, Wc, dWa, dWc, phi, mon, yr, dyr, ddyr, u, d, meas, acc, band, e0,
+                     t_ss):
     """Reference, measurement, control, saturation, disturbance and metrics at t_k = k h.
     Returns 0, or 1 when u is not finite (nothing is sent to the plant then)."""
     t = k * h
@@ -71,22 +72,27 @@ def _controller_side(k, h, x, hist, cp, mp, rk, rp, rb, rc, dist_sines, dist_ste
     for i in range(2):
         th[i] = hist[old, i] + _interp(mn_th, mn_dt, t, i)
         om[i] = hist[old, 2 + i] + _interp(mn_om, mn_dt, t, i)
-    u1, u2 = law.control(cp, mp, h, t, th, om, yr, dyr, ddyr, Wa, Wc, phi, mon, True)
+    u1, u2 = law.control(cp, mp, h, t, th, om, yr, dyr, ddyr, Wa, Wc, dWa, dWc, phi, mon, True)
     if not (math.isfinite(u1) and math.isfinite(u2)):
         return 1
     u[0] = min(max(u1, -u_max), u_max)
     u[1] = min(max(u2, -u_max), u_max)
-    for i in range(2):
-        d[i] = _interp(tn, tn_dt, t, i)
-    for j in range(dist_sines.shape[0]):
-        i = int(dist_sines[j, 0]) - 1
-        d[i] += dist_sines[j, 1] * math.sin(2.0 * math.pi * dist_sines[j, 2] * t + dist_sines[j, 3])
-    for j in range(dist_steps.shape[0]):
-        if t >= dist_steps[j, 1]:
-            d[int(dist_steps[j, 0]) - 1] += dist_steps[j, 2]
+    disturbance(t, dist_sines, dist_steps, tn, tn_dt, d)
     # metrics judge the true state against the tube, every step (mon holds the measured errors)
     metrics.accumulate(acc, cp, t, h, x, yr, dyr, u, mon, band, e0, t_ss)
     return 0
+
+
+@hot
+def disturbance(t, sines, steps, tn, tn_dt, d):
+    """External torques d(t): band-limited noise, sinusoids (joint, amplitude, Hz, phase), steps."""
+    for i in range(2):
+        d[i] = _interp(tn, tn_dt, t, i)
+    for j in range(sines.shape[0]):
+        d[int(sines[j, 0]) - 1] += sines[j, 1] * math.sin(2.0 * math.pi * sines[j, 2] * t + sines[j, 3])
+    for j in range(steps.shape[0]):
+        if t >= steps[j, 1]:
+            d[int(steps[j, 0]) - 1] += steps[j, 2]
 
 
 @hot
@@ -165,14 +171,14 @@ def make_fast_loop(fns):
 
     @njit(_nrt=False)
     def loop(comp, me, n_steps, h, substeps, x, vr_in, vr_x, cp, mp, rk, rp, rb, rc, sines, steps, tn, tn_dt,
-             mn_th, mn_om, mn_dt, delay, u_max, Wa, Wc, rec, rec_every, acc, band, e0, t_ss, ws, hist):
+             mn_th, mn_om, mn_dt, delay, u_max, Wa, Wc, dWa, dWc, rec, rec_every, acc, band, e0, t_ss, ws, hist):
         n = Wa.shape[0]
         phi, mon, yr, dyr, ddyr, u, d, meas, inputs, k1, k2, k3, k4, y = _workspace(ws, n)
         dt = h / substeps
         for k in range(n_steps + 1):
             bad = _controller_side(k, h, x, hist, cp, mp, rk, rp, rb, rc, sines, steps, tn, tn_dt, mn_th, mn_om,
-                                   mn_dt, delay, u_max, Wa, Wc, phi, mon, yr, dyr, ddyr, u, d, meas, acc, band, e0,
-                                   t_ss)
+                                   mn_dt, delay, u_max, Wa, Wc, dWa, dWc, phi, mon, yr, dyr, ddyr, u, d, meas, acc,
+                                   band, e0, t_ss)
             if k % rec_every == 0:
                 _record(rec, k // rec_every, k * h, x, yr, dyr, mon, u, d, Wa, Wc, n)
             if bad:

@@ -168,9 +168,21 @@ def _joint(cp, i, t, law, e, de, mu, dmu, f, ddyr, mon):
 
 
 @hot
-def control(cp, mp, h, t, th, om, yr, dyr, ddyr, Wa, Wc, phi, mon, learn):
-    """One control step: returns (u1, u2) and fills ``mon``; with ``learn`` the actor and critic
-    weights take one forward-Euler step of length h (a digital controller's update).
+def weight_rates(cp, s1, s2, mu, phi, Wa, Wc, dWa, dWc):
+    """dW_c/dt = -Gamma_c (Phi s' + mu W_c), dW_a/dt = -Gamma_a mu (W_a - W_c) (Eqs. 61, 68)."""
+    Ga, Gc = cp[I_Gamma_a], cp[I_Gamma_c]
+    for k in range(int(cp[I_neurons])):
+        for i in range(2):
+            si = s1 if i == 0 else s2
+            dWc[k, i] = -Gc * (phi[k] * si + mu * Wc[k, i])
+            dWa[k, i] = -Ga * mu * (Wa[k, i] - Wc[k, i])
+
+
+@hot
+def control(cp, mp, h, t, th, om, yr, dyr, ddyr, Wa, Wc, dWa, dWc, phi, mon, learn):
+    """One control step: returns (u1, u2) and fills ``mon`` and ``phi``; with ``learn`` the
+    actor and critic weights take one forward-Euler step of length h (a digital controller's
+    update; dWa, dWc are scratch for the rates).
 
     Every law computes a desired acceleration-like vector a and applies u = M(theta) a with the
     nominal M; for the paper's law a = -diag(1/r) v (docs/controller.md)."""
@@ -191,11 +203,9 @@ def control(cp, mp, h, t, th, om, yr, dyr, ddyr, Wa, Wc, phi, mon, learn):
         a1 -= w1 / r1
         a2 -= w2 / r2
         if learn:
-            Ga, Gc = cp[I_Gamma_a], cp[I_Gamma_c]
+            weight_rates(cp, s1, s2, mu, phi, Wa, Wc, dWa, dWc)
             for k in range(n):
-                for i, si in ((0, s1), (1, s2)):
-                    dWc = -Gc * (phi[k] * si + mu * Wc[k, i])
-                    dWa = -Ga * mu * (Wa[k, i] - Wc[k, i])
-                    Wc[k, i] += h * dWc
-                    Wa[k, i] += h * dWa
+                for i in range(2):
+                    Wc[k, i] += h * dWc[k, i]
+                    Wa[k, i] += h * dWa[k, i]
     return M11 * a1 + M12 * a2, M12 * a1 + M22 * a2

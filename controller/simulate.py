@@ -16,7 +16,7 @@ from . import engine, metrics
 from .result import Result
 from .scenario import Scenario
 
-METHODS = ("fast", "fmpy")
+METHODS = ("fast", "fmpy", "continuous")
 
 
 @functools.cache
@@ -53,14 +53,21 @@ def _instantiate(prep: engine.Prepared):
 
 
 def simulate(scenario: Scenario | dict, *, method: str = "fast", duration: float | None = None) -> Result:
-    """Run one scenario. ``method="fmpy"`` uses the plain fmpy-API master (slow; the reference).
-    ``duration`` shortens the run without changing anything else. Never raises for a run that
-    diverges or leaves the tube: the Result carries the status."""
+    """Run one scenario.
+
+    ``method``: ``"fast"`` (the compiled sampled-data loop), ``"fmpy"`` (the same loop through
+    fmpy's Python API: slow, the reference path) or ``"continuous"`` (the loop as one ODE, no
+    sampling: ``continuous.simulate_continuous``). ``duration`` shortens the run without
+    changing anything else. Never raises for a run that diverges or leaves the tube: the
+    Result carries the status."""
     if method not in METHODS:
         raise ValueError(f"method: {method!r} is not one of {', '.join(METHODS)}")
     sc = scenario if isinstance(scenario, Scenario) else Scenario.from_dict(scenario)
     if duration is not None:
         sc = sc.with_overrides([f"sim.duration={float(duration)!r}"])
+    if method == "continuous":
+        from .continuous import simulate_continuous
+        return simulate_continuous(sc)
     prep = engine.Prepared(sc)
     started = _time.perf_counter()
     fmu, vr = _instantiate(prep)
@@ -75,7 +82,7 @@ def simulate(scenario: Scenario | dict, *, method: str = "fast", duration: float
     vr_x = np.array([vr[n] for n in ("theta1", "theta2", "omega1", "omega2")], dtype=np.uint32)
     args = (prep.n_steps, prep.h, prep.substeps, x, vr_in, vr_x, prep.cp, prep.mp, ref.kind, ref.params,
             ref.breaks, ref.coeffs, dist.sines, dist.steps, dist.torque, dist.torque_dt, dist.theta, dist.omega,
-            dist.meas_dt, dist.delay, dist.u_max, Wa, Wc, rec, prep.rec_every, acc, prep.settle_band, prep.e0,
+            dist.meas_dt, dist.delay, dist.u_max, Wa, Wc, np.zeros_like(Wa), np.zeros_like(Wc), rec, prep.rec_every, acc, prep.settle_band, prep.e0,
             prep.window_start, *engine.workspace(prep.neurons, dist.delay))
     me = sc.sim["interface"] == "ModelExchange"
     try:
@@ -106,7 +113,7 @@ def simulate(scenario: Scenario | dict, *, method: str = "fast", duration: float
 
 
 def _fmpy_loop(fmu, me, n_steps, h, substeps, x, vr_in, vr_x, cp, mp, rk, rp, rb, rc, sines, steps, tn, tn_dt,
-               mn_th, mn_om, mn_dt, delay, u_max, Wa, Wc, rec, rec_every, acc, band, e0, t_ss, ws, hist):
+               mn_th, mn_om, mn_dt, delay, u_max, Wa, Wc, dWa, dWc, rec, rec_every, acc, band, e0, t_ss, ws, hist):
     """The reference master: fmpy's API for every plant call, the same compiled controller side."""
     from fmpy.fmi1 import FMICallException
     P = ctypes.POINTER(ctypes.c_double)
@@ -116,8 +123,8 @@ def _fmpy_loop(fmu, me, n_steps, h, substeps, x, vr_in, vr_x, cp, mp, rk, rp, rb
     dt = h / substeps
     for k in range(n_steps + 1):
         bad = engine._controller_side(k, h, x, hist, cp, mp, rk, rp, rb, rc, sines, steps, tn, tn_dt, mn_th, mn_om,
-                                      mn_dt, delay, u_max, Wa, Wc, phi, mon, yr, dyr, ddyr, u, d, meas, acc, band,
-                                      e0, t_ss)
+                                      mn_dt, delay, u_max, Wa, Wc, dWa, dWc, phi, mon, yr, dyr, ddyr, u, d, meas, acc,
+                                      band, e0, t_ss)
         if k % rec_every == 0:
             engine._record(rec, k // rec_every, k * h, x, yr, dyr, mon, u, d, Wa, Wc, n)
         if bad:

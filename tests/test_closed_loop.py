@@ -45,6 +45,20 @@ def test_fast_path_equals_plain_fmpy_master():
         assert np.all(np.abs(a - b) <= 1e-12 * max(1.0, np.abs(b).max())), col
 
 
+def test_sampled_loop_converges_to_the_continuous_reference_at_first_order():
+    """Case 1 over the full 10 s: max |d theta| < 5e-4 rad at h = 1e-5 s, halving with h."""
+    sc = paper_case(1)
+    ref = simulate(sc, method="continuous").to_pandas()
+    errors = {}
+    for h in (4e-5, 2e-5, 1e-5):
+        run = simulate(sc.with_overrides([f"sim.h={h}"])).to_pandas()
+        errors[h] = max(np.abs(run.theta1 - ref.theta1).max(), np.abs(run.theta2 - ref.theta2).max())
+    print("max |d theta| / h: " + ", ".join(f"{h:g}: {e:.3e} ({e / h:.1f})" for h, e in errors.items()))
+    assert errors[1e-5] < 5e-4
+    for coarse, fine in ((4e-5, 2e-5), (2e-5, 1e-5)):
+        assert 1.8 < errors[coarse] / errors[fine] < 2.2
+
+
 def test_cosimulation_interface_matches_model_exchange():
     me = simulate(paper_case(1), duration=0.05).to_pandas()
     cs = simulate(paper_case(1).with_overrides(["sim.interface=\"CoSimulation\""]), duration=0.05).to_pandas()
