@@ -28,8 +28,10 @@ def _json_safe(m: dict) -> dict:
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), help="Write the time series (Parquet).")
 @click.option("--metrics", "metrics_out", help="Write the metrics as JSON to this file, or - for stdout.")
 @click.option("--plot", type=click.Path(dir_okay=False, path_type=Path), help="Write the paper-style figure (PNG).")
+@click.option("--method", type=click.Choice(["fast", "fmpy", "continuous"]), default="fast", show_default=True,
+              help="fast: compiled sampled loop; fmpy: the same through fmpy's API; continuous: the loop as one ODE.")
 @click.option("--strict", is_flag=True, help="Exit 1 on a tube violation too.")
-def simulate_cmd(scenario_file, case, law_name, settings, out, metrics_out, plot, strict):
+def simulate_cmd(scenario_file, case, law_name, settings, out, metrics_out, plot, method, strict):
     """Run one closed loop. Exit 0 completed (a tube violation is a result), 1 diverged or failed, 2 bad input."""
     from crtube.controller import Scenario, paper_case, simulate
     with reported_errors():
@@ -51,7 +53,7 @@ def simulate_cmd(scenario_file, case, law_name, settings, out, metrics_out, plot
         if law_name:
             settings = (f'controller.law="{law_name}"', *settings)
         sc = sc.with_overrides(list(settings)) if settings else sc
-        result = simulate(sc)
+        result = simulate(sc, method=method)
         if out:
             result.to_parquet(out)
         if plot:

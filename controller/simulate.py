@@ -96,7 +96,7 @@ def simulate(scenario: Scenario | dict, *, method: str = "fast", duration: float
     wall = _time.perf_counter() - started
     t_last = k_stop * prep.h
     m = metrics.finalize(acc, prep.h, t_last, prep.e0)
-    rows = k_stop // prep.rec_every + 1
+    rows = int(np.count_nonzero(~np.isnan(rec[:, 0])))  # rows are written in order; a diverged run stops early
     df = pd.DataFrame(rec[:rows], columns=engine.record_columns(prep.neurons))
     if code == engine.DIVERGED:
         status, message = "diverged", (f"diverged at t = {t_last:.6g} s: state beyond {engine.DIVERGENCE_LIMIT:g} "

@@ -139,12 +139,90 @@ def test_q0_auto_admits_any_initial_error():
     assert r.status == "ok", r.message
 
 
+def test_the_sampling_cliff_is_where_the_prototype_found_it():
+    """Zero violations up to h = 1.2e-4 s; at 1.25e-4 the hold error first pushes e out."""
+    ok = simulate(paper_case(1).with_overrides(["sim.h=1.2e-4"]))
+    over = simulate(paper_case(1).with_overrides(["sim.h=1.25e-4"]))
+    assert ok.status == "ok" and ok.metrics()["tube_violations"] == 0
+    assert over.status == "tube_violated" and over.metrics()["tube_violations"] > 0
+    assert np.isfinite(over.to_pandas()[["u1", "u2"]]).all().all()
+
+
 def test_divergence_is_a_status_not_an_exception():
-    sc = paper_case(1).with_overrides(["sim.h=2e-4", "controller.mu_max=100", "controller.gamma_a=100",
-                                       "controller.gamma_c=100", "plant.E=2.1e13"])
+    """A saturated actuator against a 1e4 N.m disturbance: the run stops as diverged, with
+    everything up to then recorded and no non-finite torque ever applied."""
+    sc = paper_case(1).with_overrides(["disturbances.steps=[[1, 0.1, 1e4]]", "disturbances.u_max=1.0",
+                                       "sim.record_every=1e-5"])
     r = simulate(sc, duration=1.0)
-    assert r.status in ("diverged", "tube_violated")
-    assert np.all(np.isfinite(r.to_pandas()[["u1", "u2"]].dropna()))
+    assert r.status == "diverged" and "diverged at t = 0.1" in r.message
+    df = r.to_pandas()
+    assert np.isfinite(df[["u1", "u2"]]).all().all() and np.abs(df[["u1", "u2"]]).max().max() <= 1.0
+    assert df.t.iloc[-1] == pytest.approx(0.1) and len(df) == 10001  # every step up to the blow-up
+
+
+def test_noise_lives_on_its_own_time_base():
+    """Changing h does not change the realisation: d(t) agrees wherever both grids sample it."""
+    sc = paper_case(1).with_overrides(["disturbances.torque_noise=0.05", "sim.seed=3", "sim.record_every=1e-4"])
+    a = simulate(sc, duration=0.05).to_pandas()
+    b = simulate(sc.with_overrides(["sim.h=2e-5"]), duration=0.05).to_pandas()
+    assert np.std(a.d1) > 0.01
+    np.testing.assert_allclose(a.d1.to_numpy(), b.d1.to_numpy(), rtol=0, atol=1e-12)
+    c = simulate(sc.with_overrides(["sim.seed=4"]), duration=0.05).to_pandas()
+    assert not np.allclose(a.d1, c.d1)
+
+
+def test_delay_feeds_the_law_the_state_of_whole_samples_ago():
+    sc = paper_case(1).with_overrides(["disturbances.delay_steps=3", "sim.record_every=1e-5"])
+    df = simulate(sc, duration=0.01).to_pandas()
+    k = np.arange(3, len(df))
+    np.testing.assert_array_equal(df.e1.to_numpy()[k], df.theta1.to_numpy()[k - 3] - df.yr1.to_numpy()[k])
+
+
+def test_saturation_bounds_the_applied_torque():
+    r = simulate(paper_case(1).with_overrides(["disturbances.u_max=2.0"]), duration=0.5)
+    assert r.metrics()["max_abs_u"] == pytest.approx(2.0)
+
+
+@pytest.mark.parametrize("spec", [
+    {"kind": "multisine", "offset": [0.1, 0.2], "components": [[0.3, 2.0, 0.1], [0.05, 9.0, 1.0]]},
+    {"kind": "min_jerk", "start": [0.1, 0.2], "stop": [0.6, -0.2], "t0": 0.1, "duration": 0.8},
+    {"kind": "step_ramp", "offset": [0.2, 0.3]},
+])
+def test_reference_derivatives_match_finite_differences(spec):
+    from crtube.controller import references
+    ref = references.build(spec)
+    for t in (0.13, 0.5, 0.77, 3.3):
+        y, dy, ddy = ref(t)
+        fd1 = (ref(t + 1e-6)[0] - ref(t - 1e-6)[0]) / 2e-6
+        fd2 = (ref(t + 1e-6)[1] - ref(t - 1e-6)[1]) / 2e-6
+        np.testing.assert_allclose(dy, fd1, rtol=1e-6, atol=1e-8)
+        np.testing.assert_allclose(ddy, fd2, rtol=1e-5, atol=1e-6)
+
+
+def test_table_reference_reproduces_the_sine(tmp_path):
+    import pandas as pd
+    t = np.linspace(0, 2, 2001)
+    pd.DataFrame({"t": t, "y_r1": 0.2 + np.sin(2 * t), "y_r2": 0.3 + np.sin(2 * t)}).to_csv(tmp_path / "ref.csv",
+                                                                                          index=False)
+    (tmp_path / "scenario.toml").write_text('[reference]\nkind = "table"\npath = "ref.csv"\n[sim]\nduration = 1.0\n')
+    from click.testing import CliRunner
+
+    from crtube.cli.main import cli
+    out = CliRunner().invoke(cli, ["simulate", str(tmp_path / "scenario.toml"), "--metrics", "-"])
+    assert out.exit_code == 0, out.output
+    import json
+    table = json.loads(out.stdout)
+    sine = simulate(paper_case(1), duration=1.0).metrics()
+    assert table["tube_violations"] == 0
+    assert table["settling_time_1"] == pytest.approx(sine["settling_time_1"], abs=2e-5)
+    assert table["int_u2"] == pytest.approx(sine["int_u2"], rel=1e-4)
+
+
+def test_baselines_run_and_report_what_they_do():
+    for name in ("no_rl", "const_mu", "no_tube", "computed_torque_pd", "pt_smc"):
+        r = simulate(paper_case(1).with_overrides([f'controller.law="{name}"']), duration=1.0)
+        assert r.success, (name, r.message)
+        assert r.metrics()["settled_1"], name
 
 
 def test_result_round_trips_through_parquet(case1, tmp_path):
@@ -168,4 +246,10 @@ def test_cli_simulate(tmp_path):
     m = json.loads(out.stdout)
     assert m["tube_violations"] == 0 and (tmp_path / "r.png").stat().st_size > 10_000
     bad = CliRunner().invoke(cli, ["simulate", "--case", "paper1", "--set", "controller.Tp=-1"])
-    assert bad.exit_code == 2 and "controller.Tp" in bad.output
+    assert bad.exit_code == 2 and bad.output.strip() == "crtube: error: controller.Tp: -1 must be > 0"
+    violated = ["simulate", "--case", "paper1", "--controller", "pt_smc", "--set", "sim.duration=0.3"]
+    assert CliRunner().invoke(cli, violated).exit_code == 0  # a tube violation is a result
+    assert CliRunner().invoke(cli, [*violated, "--strict"]).exit_code == 1
+    diverged = CliRunner().invoke(cli, ["simulate", "--case", "paper1", "--set", "disturbances.steps=[[1, 0.1, 1e4]]",
+                                        "--set", "disturbances.u_max=1.0", "--set", "sim.duration=0.2"])
+    assert diverged.exit_code == 1 and "diverged" in diverged.output
