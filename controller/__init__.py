@@ -1,6 +1,7 @@
 """The closed loop: controller laws, references, disturbances, scenarios and the co-simulation.
 
 - :mod:`nominal` — the controller's own model of the plant (M, C, K, D)
+- :mod:`controller` — :class:`Controller`, one law as an object (reset, step, state)
 - :mod:`law` — tube, funnel, prescribed-time gain, error transformation, RBF actor-critic, baselines
 - :mod:`references`, :mod:`disturbances` — y_r(t) and what perturbs the loop, seeded
 - :mod:`scenario` — one run's validated inputs; :func:`paper_case`
@@ -8,8 +9,9 @@
 - :mod:`metrics`, :mod:`result` — what a run measured, and the Result object
 """
 
+from .controller import Controller
 from .result import Result
 from .scenario import Scenario, paper_case
 from .simulate import simulate
 
-__all__ = ["Result", "Scenario", "paper_case", "simulate"]
+__all__ = ["Controller", "Result", "Scenario", "paper_case", "simulate"]

@@ -119,6 +119,11 @@ def simulate_continuous(scenario: Scenario, *, method: str = "LSODA", rtol: floa
     t_all = np.concatenate(times) if times else np.zeros(0)
     Y = np.vstack(states) if states else np.zeros((0, 4 + 4 * n))
     rec = _record(prep, t_all, Y, args)
+    cols = engine.record_columns(n)
+    outside = int(np.nansum(rec[:, cols.index("violated1")]) + np.nansum(rec[:, cols.index("violated2")]))
+    if status == "ok" and outside:
+        # no per-step metrics here: the tube is judged on the record grid
+        status, message = "tube_violated", f"{outside} recorded samples outside the tube"
     wall = _time.perf_counter() - started
     return Result(pd.DataFrame(rec, columns=engine.record_columns(n)), status, message, sc,
                   {"nfev": nfev, "wall_time": wall, "method": method, "rtol": rtol}, "continuous")

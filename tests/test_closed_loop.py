@@ -218,6 +218,39 @@ def test_table_reference_reproduces_the_sine(tmp_path):
     assert table["int_u2"] == pytest.approx(sine["int_u2"], rel=1e-4)
 
 
+def test_controller_object_reproduces_the_loop():
+    """Driving Controller.step with the recorded states gives the recorded torques, bit for bit."""
+    from crtube.controller import Controller, references
+    sc = paper_case(1).with_overrides(["sim.record_every=1e-5"])
+    df = simulate(sc, duration=0.002).to_pandas()
+    ctl = Controller(sc)
+    ref = references.build(sc.reference)
+    for row in df.itertuples():
+        yr, dyr, ddyr = ref(row.t)
+        u = ctl.step(row.t, [row.theta1, row.theta2], [row.omega1, row.omega2], yr, dyr, ddyr, 1e-5)
+        assert u == (row.u1, row.u2)
+    saved = ctl.state
+    ctl.reset()
+    assert not ctl.state.any()
+    ctl.state = saved
+    assert np.array_equal(ctl.state, saved)
+
+
+def test_plant_mismatch_is_applied_to_the_plant_not_the_model():
+    base = simulate(paper_case(1), duration=0.5)
+    heavy = simulate(paper_case(1).with_overrides(["mismatch.m=1.1"]), duration=0.5)
+    assert heavy.scenario.plant_parameters()["m1"] == pytest.approx(0.011)
+    assert heavy.scenario.model_parameters()["m1"] == 0.01
+    assert not np.allclose(base.to_pandas().theta1, heavy.to_pandas().theta1)
+    assert heavy.status == "ok"
+
+
+def test_continuous_reference_reports_leaving_the_tube():
+    """2 % too soft a backbone: the law cannot hold the 5 mrad band once the tube has closed."""
+    r = simulate(paper_case(1).with_overrides(["mismatch.E=0.98"]), method="continuous", duration=0.5)
+    assert r.status == "tube_violated"
+
+
 def test_baselines_run_and_report_what_they_do():
     for name in ("no_rl", "const_mu", "no_tube", "computed_torque_pd", "pt_smc"):
         r = simulate(paper_case(1).with_overrides([f'controller.law="{name}"']), duration=1.0)
