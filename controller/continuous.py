@@ -114,8 +114,6 @@ def simulate_continuous(scenario: Scenario, *, method: str = "LSODA", rtol: floa
             y = sol.y[:, -1]
     except FloatingPointError as exc:
         status, message = "failed", str(exc)
-    finally:
-        fmu.freeInstance()
     t_all = np.concatenate(times) if times else np.zeros(0)
     Y = np.vstack(states) if states else np.zeros((0, 4 + 4 * n))
     rec = _record(prep, t_all, Y, args)

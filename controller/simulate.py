@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+import atexit
 import ctypes
 import functools
-import json
 import time as _time
 
 import numpy as np
@@ -32,10 +32,26 @@ def _fast_loop():
     return handle, engine.make_fast_loop(engine._fmu_functions(_Lib))
 
 
+_INSTANCES: dict[str, object] = {}
+
+
+@atexit.register
+def _free_instances() -> None:
+    while _INSTANCES:
+        _INSTANCES.popitem()[1].freeInstance()
+
+
 def _instantiate(prep: engine.Prepared):
+    """The process's instance of the interface, reset to its start values (runs in one process
+    reuse it: a fresh fmpy instance loads the library and its functions again, ~ms per run)."""
     sc = prep.scenario
     vr = loader.value_references()
-    fmu = loader.instantiate(sc.sim["interface"], instance_name=sc.name)
+    iface = sc.sim["interface"]
+    fmu = _INSTANCES.get(iface)
+    if fmu is None:
+        fmu = _INSTANCES[iface] = loader.instantiate(iface, instance_name="crtube-plant")
+    else:
+        fmu.reset()
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()
     for name, value in prep.plant.items():
@@ -85,14 +101,11 @@ def simulate(scenario: Scenario | dict, *, method: str = "fast", duration: float
             dist.meas_dt, dist.delay, dist.u_max, Wa, Wc, np.zeros_like(Wa), np.zeros_like(Wc), rec, prep.rec_every, acc, prep.settle_band, prep.e0,
             prep.window_start, *engine.workspace(prep.neurons, dist.delay))
     me = sc.sim["interface"] == "ModelExchange"
-    try:
-        if method == "fast":
-            _, loop = _fast_loop()
-            code, k_stop = loop(fmu.component, me, *args)
-        else:
-            code, k_stop = _fmpy_loop(fmu, me, *args)
-    finally:
-        fmu.freeInstance()
+    if method == "fast":
+        _, loop = _fast_loop()
+        code, k_stop = loop(fmu.component, me, *args)
+    else:
+        code, k_stop = _fmpy_loop(fmu, me, *args)
     wall = _time.perf_counter() - started
     t_last = k_stop * prep.h
     m = metrics.finalize(acc, prep.h, t_last, prep.e0)
