@@ -28,8 +28,8 @@ def _json_safe(m: dict) -> dict:
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), help="Write the time series (Parquet).")
 @click.option("--metrics", "metrics_out", help="Write the metrics as JSON to this file, or - for stdout.")
 @click.option("--plot", type=click.Path(dir_okay=False, path_type=Path), help="Write the paper-style figure (PNG).")
-@click.option("--method", type=click.Choice(["fast", "fmpy", "continuous"]), default="fast", show_default=True,
-              help="fast: compiled sampled loop; fmpy: the same through fmpy's API; continuous: the loop as one ODE.")
+@click.option("--method", type=click.Choice(["fast", "fmpy", "continuous"]),
+              help="fast (default): compiled sampled loop; fmpy: the same through fmpy's API; continuous: one ODE.")
 @click.option("--strict", is_flag=True, help="Exit 1 on a tube violation too.")
 def simulate_cmd(scenario_file, case, law_name, settings, out, metrics_out, plot, method, strict):
     """Run one closed loop. Exit 0 completed (a tube violation is a result), 1 diverged or failed, 2 bad input."""

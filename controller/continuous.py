@@ -71,10 +71,10 @@ def breakpoints(prep: engine.Prepared) -> list[float]:
 
 
 def simulate_continuous(scenario: Scenario, *, method: str = "LSODA", rtol: float = 1e-10, atol: float = 1e-12,
-                        duration: float | None = None) -> Result:
+                        duration: float | None = None, noise_seed: int | None = None) -> Result:
     """Integrate the continuous closed loop; the Result is sampled on the scenario's record grid."""
     sc = scenario if duration is None else scenario.with_overrides([f"sim.duration={float(duration)!r}"])
-    prep = engine.Prepared(sc)
+    prep = engine.Prepared(sc, noise_seed)
     started = _time.perf_counter()
     fmu, vr = _instantiate(prep)
     n = prep.neurons

@@ -26,10 +26,10 @@ def _samples(rng, std, dt, t_end):
     return std * rng.standard_normal((int(np.ceil(t_end / dt)) + 2, 2))
 
 
-def build(sc: Scenario, t_end: float) -> Disturbances:
+def build(sc: Scenario, t_end: float, noise_seed: int | None = None) -> Disturbances:
     d = sc.disturbances
     # one generator per noise source, so adding one source leaves the others' realisations alone
-    seeds = np.random.SeedSequence(int(sc.sim["seed"])).spawn(3)
+    seeds = np.random.SeedSequence(int(sc.sim["seed"] if noise_seed is None else noise_seed)).spawn(3)
     rngs = [np.random.default_rng(s) for s in seeds]
     return Disturbances(
         np.array(d["sines"], dtype=float).reshape(-1, 4), np.array(d["steps"], dtype=float).reshape(-1, 3),

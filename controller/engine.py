@@ -34,7 +34,7 @@ def record_columns(neurons: int) -> tuple[str, ...]:
 class Prepared:
     """A scenario resolved into the arrays the compiled loops take."""
 
-    def __init__(self, sc: Scenario):
+    def __init__(self, sc: Scenario, noise_seed: int | None = None):
         from crtube.controller import disturbances
         self.scenario = sc
         self.ref = references.build(sc.reference, sc.reference.get("_base_dir"))
@@ -47,7 +47,7 @@ class Prepared:
         self.rec_every = max(1, int(round(sim["record_every"] / self.h)))
         self.substeps = int(sim["substeps"])
         self.neurons = int(sc.controller["neurons"])
-        self.dist = disturbances.build(sc, self.n_steps * self.h)
+        self.dist = disturbances.build(sc, self.n_steps * self.h, noise_seed)
         self.x0 = np.array([*sc.initial["theta"], *sc.initial["omega"]], dtype=float)
         self.settle_band = metrics.settle_band(self.cp)
         self.e0 = sc.initial_error(self.ref)

@@ -36,8 +36,64 @@ class Reference:
         return yr, dyr, ddyr
 
 
+FIELDS = {"sine": {"offset", "amplitude", "omega"}, "step_ramp": {"offset", "slopes", "corners"},
+          "multisine": {"offset", "components"}, "min_jerk": {"offset", "start", "stop", "t0", "duration"},
+          "table": {"path"}}
+
+
+def _numbers(path: str, value, n: int | None = None) -> list:
+    ok = isinstance(value, list) and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                                         for v in value)
+    if not ok or (n is not None and len(value) != n):
+        raise ValueError(f"{path}: expected a list of {n or 'some'} finite numbers, got {value!r}")
+    return value
+
+
+def _number(path: str, value, positive=False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"{path}: expected a finite number, got {value!r}")
+    if positive and not value > 0:
+        raise ValueError(f"{path}: {value!r} must be > 0")
+    return value
+
+
+def validate(spec: dict) -> None:
+    """Refuse a reference table with a field, type or value it cannot take, naming the field."""
+    kind = spec.get("kind")
+    if kind not in KINDS:
+        raise ValueError(f"reference.kind: {kind!r} is not one of {', '.join(KINDS)}")
+    unknown = sorted(set(spec) - FIELDS[kind] - {"kind", "_base_dir"})
+    if unknown:
+        raise ValueError(f"reference.{unknown[0]}: unknown field for kind {kind!r} "
+                         f"(known: {', '.join(sorted(FIELDS[kind]))})")
+    for key in ("offset", "start", "stop"):
+        if key in spec:
+            _numbers(f"reference.{key}", spec[key], 2)
+    for key in ("amplitude", "omega", "t0"):
+        if key in spec:
+            _number(f"reference.{key}", spec[key])
+    if kind == "min_jerk":
+        if "stop" not in spec or "duration" not in spec:
+            raise ValueError("reference: min_jerk needs stop = [y1, y2] and duration")
+        _number("reference.duration", spec["duration"], positive=True)
+    if kind == "step_ramp":
+        corners = _numbers("reference.corners", spec.get("corners", list(STEP_RAMP_CORNERS)))
+        _numbers("reference.slopes", spec.get("slopes", list(STEP_RAMP_SLOPES)), len(corners) + 1)
+        if any(b <= a for a, b in zip(corners, corners[1:])) or (corners and corners[0] <= 0):
+            raise ValueError(f"reference.corners: {corners!r} must be positive and increasing")
+    if kind == "multisine":
+        comps = spec.get("components")
+        if not isinstance(comps, list) or not comps:
+            raise ValueError("reference.components: expected [[amplitude, omega, phase], ...]")
+        for j, c in enumerate(comps):
+            _numbers(f"reference.components[{j}]", c, 3)
+    if kind == "table" and not isinstance(spec.get("path"), str):
+        raise ValueError(f"reference.path: expected a file name, got {spec.get('path')!r}")
+
+
 def build(spec: dict, base_dir: Path | None = None) -> Reference:
-    """A Reference from its scenario table (already validated, see scenario.py)."""
+    """A Reference from its scenario table (refused with a ValueError naming the field if bad)."""
+    validate(spec)
     kind = spec["kind"]
     off = spec.get("offset", [0.2, 0.3])
     if kind == "sine":
@@ -53,9 +109,7 @@ def build(spec: dict, base_dir: Path | None = None) -> Reference:
         start, stop = spec.get("start", off), spec["stop"]
         return Reference(MIN_JERK, [start[0], start[1], stop[0], stop[1], spec.get("t0", 0.0),
                                     spec["duration"]])
-    if kind == "table":
-        return table_reference(Path(spec["path"]) if base_dir is None else base_dir / spec["path"])
-    raise ValueError(f"reference.kind: {kind!r} is not one of {', '.join(KINDS)}")
+    return table_reference(Path(spec["path"]) if base_dir is None else Path(base_dir) / spec["path"])
 
 
 def table_reference(path: Path) -> Reference:

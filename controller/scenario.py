@@ -35,7 +35,8 @@ DISTURBANCE_DEFAULTS: dict[str, Any] = {
 }
 MISMATCH_KEYS = ("m", "E", "J", "l", "b")
 SIM_DEFAULTS: dict[str, Any] = {"h": 1e-5, "duration": 10.0, "substeps": 1, "record_every": 1e-3,
-                                "interface": "ModelExchange", "seed": 0}
+                                "interface": "ModelExchange", "method": "fast", "seed": 0}
+METHODS = ("fast", "fmpy", "continuous")
 
 
 def _check_number(path: str, value, *, positive=False, nonnegative=False, integer=False):
@@ -143,6 +144,9 @@ class Scenario:
             if key == "interface":
                 if value not in ("ModelExchange", "CoSimulation"):
                     raise ValueError(f"sim.interface: {value!r} is not ModelExchange or CoSimulation")
+            elif key == "method":
+                if value not in METHODS:
+                    raise ValueError(f"sim.method: {value!r} is not one of {', '.join(METHODS)}")
             elif key in ("substeps", "seed"):
                 _check_number(f"sim.{key}", value, nonnegative=True, integer=True)
             else:
@@ -196,8 +200,6 @@ class Scenario:
                 raise ValueError(f"initial.{key}: expected [value_1, value_2]")
             for i, x in enumerate(v):
                 _check_number(f"initial.{key}[{i}]", x)
-        if "kind" not in self.reference:
-            raise ValueError("reference.kind: missing")
         ref = references.build(self.reference, self.reference.get("_base_dir"))
         self._check_inside_tube(ref)
 

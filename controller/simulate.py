@@ -14,9 +14,7 @@ from crtube.fmu import loader
 
 from . import engine, metrics
 from .result import Result
-from .scenario import Scenario
-
-METHODS = ("fast", "fmpy", "continuous")
+from .scenario import METHODS, Scenario
 
 
 @functools.cache
@@ -68,23 +66,26 @@ def _instantiate(prep: engine.Prepared):
     return fmu, vr
 
 
-def simulate(scenario: Scenario | dict, *, method: str = "fast", duration: float | None = None) -> Result:
+def simulate(scenario: Scenario | dict, *, method: str | None = None, duration: float | None = None,
+             noise_seed: int | None = None) -> Result:
     """Run one scenario.
 
-    ``method``: ``"fast"`` (the compiled sampled-data loop), ``"fmpy"`` (the same loop through
-    fmpy's Python API: slow, the reference path) or ``"continuous"`` (the loop as one ODE, no
-    sampling: ``continuous.simulate_continuous``). ``duration`` shortens the run without
-    changing anything else. Never raises for a run that diverges or leaves the tube: the
-    Result carries the status."""
+    ``method`` (default: the scenario's ``sim.method``, itself ``"fast"``): ``"fast"`` (the
+    compiled sampled-data loop), ``"fmpy"`` (the same loop through fmpy's Python API: slow, the
+    reference path) or ``"continuous"`` (the loop as one ODE, no sampling). ``duration``
+    shortens the run without changing anything else; ``noise_seed`` replaces ``sim.seed`` as
+    the seed of every noise source (campaigns derive it from the run id). Never raises for a
+    run that diverges or leaves the tube: the Result carries the status."""
+    sc = scenario if isinstance(scenario, Scenario) else Scenario.from_dict(scenario)
+    method = method or sc.sim["method"]
     if method not in METHODS:
         raise ValueError(f"method: {method!r} is not one of {', '.join(METHODS)}")
-    sc = scenario if isinstance(scenario, Scenario) else Scenario.from_dict(scenario)
     if duration is not None:
         sc = sc.with_overrides([f"sim.duration={float(duration)!r}"])
     if method == "continuous":
         from .continuous import simulate_continuous
-        return simulate_continuous(sc)
-    prep = engine.Prepared(sc)
+        return simulate_continuous(sc, noise_seed=noise_seed)
+    prep = engine.Prepared(sc, noise_seed)
     started = _time.perf_counter()
     fmu, vr = _instantiate(prep)
     n_rec = prep.n_steps // prep.rec_every + 1
