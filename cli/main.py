@@ -9,6 +9,7 @@ import click
 
 from crtube import __version__
 
+from .campaign_commands import campaign
 from .fmu_commands import fmu
 from .simulate_command import simulate_cmd
 
@@ -21,6 +22,7 @@ def cli() -> None:
 
 cli.add_command(fmu)
 cli.add_command(simulate_cmd)
+cli.add_command(campaign)
 
 
 def main() -> None:

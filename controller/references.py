@@ -59,8 +59,10 @@ def _number(path: str, value, positive=False) -> float:
 
 def validate(spec: dict) -> None:
     """Refuse a reference table with a field, type or value it cannot take, naming the field."""
+    if not isinstance(spec, dict):
+        raise ValueError(f"reference: expected a table, got {spec!r}")
     kind = spec.get("kind")
-    if kind not in KINDS:
+    if not isinstance(kind, str) or kind not in KINDS:
         raise ValueError(f"reference.kind: {kind!r} is not one of {', '.join(KINDS)}")
     unknown = sorted(set(spec) - FIELDS[kind] - {"kind", "_base_dir"})
     if unknown:

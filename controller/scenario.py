@@ -52,6 +52,17 @@ def _check_number(path: str, value, *, positive=False, nonnegative=False, intege
         raise ValueError(f"{path}: {value!r} must be >= 0")
 
 
+def _choice(path: str, value, options) -> None:
+    if not isinstance(value, str) or value not in options:
+        raise ValueError(f"{path}: {value!r} is not one of {', '.join(options)}")
+
+
+def _table(path: str, value) -> dict:
+    if not isinstance(value, dict):
+        raise ValueError(f"{path}: expected a table, got {value!r}")
+    return dict(value)
+
+
 def _merge(path: str, defaults: dict, given: dict | None) -> dict:
     given = given or {}
     if not isinstance(given, dict):
@@ -80,13 +91,15 @@ class Scenario:
         unknown = sorted(set(d) - known)
         if unknown:
             raise ValueError(f"{unknown[0]}: unknown field (known: {', '.join(sorted(known))})")
-        s = cls(reference=dict(d.get("reference", {"kind": "sine"})),
+        if not isinstance(d, dict):
+            raise ValueError(f"scenario: expected a table, got {d!r}")
+        s = cls(reference=_table("reference", d.get("reference", {"kind": "sine"})),
                 controller=_merge("controller", CONTROLLER_DEFAULTS, d.get("controller")),
-                plant=dict(d.get("plant", {})), mismatch=dict(d.get("mismatch", {})),
-                model=dict(d.get("model", {})),
+                plant=_table("plant", d.get("plant", {})), mismatch=_table("mismatch", d.get("mismatch", {})),
+                model=_table("model", d.get("model", {})),
                 disturbances=_merge("disturbances", DISTURBANCE_DEFAULTS, d.get("disturbances")),
                 initial=_merge("initial", {"theta": [0.0, 0.0], "omega": [0.0, 0.0]}, d.get("initial")),
-                sim=_merge("sim", SIM_DEFAULTS, d.get("sim")), name=d.get("name", name))
+                sim=_merge("sim", SIM_DEFAULTS, d.get("sim")), name=str(d.get("name", name)))
         s.validate()
         return s
 
@@ -120,10 +133,8 @@ class Scenario:
 
     def validate(self) -> None:
         c, sim, dist = self.controller, self.sim, self.disturbances
-        if c["law"] not in law.LAWS:
-            raise ValueError(f"controller.law: {c['law']!r} is not one of {', '.join(law.LAWS)}")
-        if c["boundary"] not in law.BOUNDARIES:
-            raise ValueError(f"controller.boundary: {c['boundary']!r} is not one of {', '.join(law.BOUNDARIES)}")
+        _choice("controller.law", c["law"], law.LAWS)
+        _choice("controller.boundary", c["boundary"], law.BOUNDARIES)
         for key in ("Tp", "sigma", "delta", "mu_max", "mu_const", "rho", "q_inf", "alpha", "Tc", "lambda_lo",
                     "lambda_hi", "eps_min", "funnel_a", "kp", "kd", "smc_lambda", "smc_T", "smc_p", "smc_phi"):
             _check_number(f"controller.{key}", c[key], positive=True)
@@ -134,7 +145,7 @@ class Scenario:
             raise ValueError(f"controller.neurons: {c['neurons']} is more than {law.MAX_NEURONS}")
         if not c["eps_min"] < 0.5:
             raise ValueError(f"controller.eps_min: {c['eps_min']!r} must be < 0.5")
-        if c["q0"] != "auto":
+        if c["q0"] != "auto" or isinstance(c["q0"], bool):
             q0 = c["q0"] if isinstance(c["q0"], list) else [c["q0"], c["q0"]]
             if len(q0) != 2:
                 raise ValueError("controller.q0: expected a number, [q0_1, q0_2] or \"auto\"")
@@ -142,11 +153,9 @@ class Scenario:
                 _check_number(f"controller.q0[{i}]", v, positive=True)
         for key, value in sim.items():
             if key == "interface":
-                if value not in ("ModelExchange", "CoSimulation"):
-                    raise ValueError(f"sim.interface: {value!r} is not ModelExchange or CoSimulation")
+                _choice("sim.interface", value, ("ModelExchange", "CoSimulation"))
             elif key == "method":
-                if value not in METHODS:
-                    raise ValueError(f"sim.method: {value!r} is not one of {', '.join(METHODS)}")
+                _choice("sim.method", value, METHODS)
             elif key in ("substeps", "seed"):
                 _check_number(f"sim.{key}", value, nonnegative=True, integer=True)
             else:
@@ -192,7 +201,7 @@ class Scenario:
             for key in ("J1", "J2", "b1", "b2"):
                 if not params[key] >= 0:
                     raise ValueError(f"{section}.{key}: {params[key]!r} must be >= 0")
-            if params["mounting"] not in (0, 1, 2):
+            if params["mounting"] not in (0, 1, 2) or isinstance(params["mounting"], bool):
                 raise ValueError(f"{section}.mounting: {params['mounting']!r} is not 0, 1 or 2")
         for key in ("theta", "omega"):
             v = self.initial[key]

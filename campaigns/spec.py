@@ -1,0 +1,196 @@
+"""Campaign files: parse, validate and expand into resolved scenarios, before anything runs.
+
+A campaign is data (TOML): nothing in it is evaluated as code. Layout (docs/campaigns.md):
+
+    [campaign]  name, description, timeout (s per run), record (write time series)
+    [base]      a scenario (the tables of crtube.controller.Scenario)
+    [grid]      "key.path" = values      -> full factorial over these axes
+    [zip]       "key.path" = values      -> advanced together (equal lengths), one more axis
+
+Values are a list, or a table {linspace = [a, b, n]}, {logspace = [a, b, n]} (from a to b,
+both > 0), {range = [start, stop, step]} or {random = {low, high, n, seed, log = false}}.
+Every error is a CampaignError (a ValueError) whose message starts with the key path.
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from crtube.controller import Scenario
+
+CAMPAIGN_KEYS = {"name": str, "description": str, "timeout": (int, float), "record": bool}
+TOP_KEYS = {"campaign", "base", "grid", "zip"}
+MAX_RUNS = 1_000_000
+
+
+class CampaignError(ValueError):
+    """Bad campaign input; the message names the key path and the problem."""
+
+
+@dataclass
+class Run:
+    index: int
+    axes: dict                  # key path -> value, for the swept axes only
+    scenario: Scenario
+
+
+@dataclass
+class Campaign:
+    name: str
+    description: str
+    timeout: float | None
+    record: bool
+    axes: list[str]             # swept key paths, grid first then zip
+    runs: list[Run]
+    source: str                 # the campaign file's text, copied into the output folder
+    path: Path | None = None
+    base_dir: Path = field(default_factory=Path.cwd)
+
+
+def _values(path: str, spec) -> list:
+    """An axis' values from a list or one of the range tables."""
+    if isinstance(spec, list):
+        if not spec:
+            raise CampaignError(f"{path}: empty list of values")
+        return spec
+    if not isinstance(spec, dict) or len(spec) != 1:
+        raise CampaignError(f"{path}: expected a list of values or one of {{linspace|logspace|range|random = ...}}")
+    (kind, arg), = spec.items()
+    if kind in ("linspace", "logspace", "range"):
+        if not (isinstance(arg, list) and len(arg) == 3 and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in arg)):
+            raise CampaignError(f"{path}.{kind}: expected [start, stop, {'step' if kind == 'range' else 'n'}]")
+        a, b, n = arg
+        if kind == "range":
+            if n == 0 or (b - a) / n < 0:
+                raise CampaignError(f"{path}.range: step {n!r} does not lead from {a!r} to {b!r}")
+            count = math.floor((b - a) / n + 1e-9) + 1
+            if count > MAX_RUNS:
+                raise CampaignError(f"{path}.range: {count} values is too many")
+            return [a + k * n for k in range(count)]
+        if int(n) != n or not 1 <= n <= MAX_RUNS:
+            raise CampaignError(f"{path}.{kind}: n = {n!r} must be a whole number from 1 to {MAX_RUNS}")
+        if kind == "linspace":
+            return np.linspace(a, b, int(n)).tolist()
+        if not (a > 0 and b > 0):
+            raise CampaignError(f"{path}.logspace: start and stop must be > 0 (they are values, not exponents)")
+        return np.geomspace(a, b, int(n)).tolist()
+    if kind == "random":
+        if not isinstance(arg, dict):
+            raise CampaignError(f"{path}.random: expected {{low, high, n, seed, log}}")
+        unknown = sorted(set(arg) - {"low", "high", "n", "seed", "log"})
+        if unknown:
+            raise CampaignError(f"{path}.random.{unknown[0]}: unknown field (known: high, log, low, n, seed)")
+        for key in ("low", "high", "n", "seed"):
+            v = arg.get(key)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise CampaignError(f"{path}.random.{key}: expected a number, got {v!r}")
+        lo, hi, n, seed, log = arg["low"], arg["high"], arg["n"], arg["seed"], arg.get("log", False)
+        if not isinstance(log, bool):
+            raise CampaignError(f"{path}.random.log: expected true or false, got {log!r}")
+        if int(n) != n or not 1 <= n <= MAX_RUNS or int(seed) != seed or seed < 0:
+            raise CampaignError(f"{path}.random: n must be a whole number from 1 to {MAX_RUNS}, seed a whole number >= 0")
+        if not lo < hi or (log and lo <= 0):
+            raise CampaignError(f"{path}.random: need low < high{' and low > 0 for log' if log else ''}")
+        rng = np.random.default_rng(int(seed))
+        x = rng.uniform(math.log(lo) if log else lo, math.log(hi) if log else hi, int(n))
+        return (np.exp(x) if log else x).tolist()
+    raise CampaignError(f"{path}: unknown value form {kind!r} (linspace, logspace, range, random, or a list)")
+
+
+def _set(d: dict, path: str, value) -> None:
+    """Set a dotted key path in a scenario dict; every parent must be a table."""
+    *parents, leaf = path.split(".")
+    node = d
+    for i, p in enumerate(parents):
+        child = node.setdefault(p, {})
+        if not isinstance(child, dict):
+            raise CampaignError(f"{path}: {'.'.join(parents[:i + 1])} is not a table")
+        node = child
+    node[leaf] = copy.deepcopy(value)
+
+
+def _axes(section: str, table) -> dict[str, list]:
+    if table is None:
+        return {}
+    if not isinstance(table, dict):
+        raise CampaignError(f"{section}: expected a table of \"key.path\" = values")
+    out = {}
+    for key, spec in table.items():
+        if not key or any(not part for part in key.split(".")):
+            raise CampaignError(f"{section}.{key!r}: not a key path such as \"controller.Tp\"")
+        out[key] = _values(f"{section}.{key}", spec)
+    return out
+
+
+def load(path: str | Path) -> Campaign:
+    path = Path(path)
+    if not path.is_file():
+        raise CampaignError(f"campaign file: {path} does not exist")
+    text = path.read_text()
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise CampaignError(f"campaign file: {path} is not valid TOML ({exc})") from None
+    return parse(data, source=text, path=path)
+
+
+def parse(data: dict, *, source: str = "", path: Path | None = None) -> Campaign:
+    """Validate and expand a campaign given as the dict of its TOML file."""
+    if not isinstance(data, dict):
+        raise CampaignError("campaign: expected a table")
+    unknown = sorted(set(data) - TOP_KEYS)
+    if unknown:
+        raise CampaignError(f"{unknown[0]}: unknown section (known: {', '.join(sorted(TOP_KEYS))})")
+    meta = data.get("campaign", {})
+    if not isinstance(meta, dict):
+        raise CampaignError("campaign: expected a table")
+    for key, value in meta.items():
+        if key not in CAMPAIGN_KEYS:
+            raise CampaignError(f"campaign.{key}: unknown field (known: {', '.join(sorted(CAMPAIGN_KEYS))})")
+        if not isinstance(value, CAMPAIGN_KEYS[key]) or (CAMPAIGN_KEYS[key] is not bool and isinstance(value, bool)):
+            raise CampaignError(f"campaign.{key}: wrong type {type(value).__name__}")
+    timeout = meta.get("timeout")
+    if timeout is not None and not (math.isfinite(timeout) and timeout > 0):
+        raise CampaignError(f"campaign.timeout: {timeout!r} must be > 0 seconds")
+    base = data.get("base", {})
+    if not isinstance(base, dict):
+        raise CampaignError("base: expected a scenario table")
+    grid, zipped = _axes("grid", data.get("grid")), _axes("zip", data.get("zip"))
+    both = sorted(set(grid) & set(zipped))
+    if both:
+        raise CampaignError(f"zip.{both[0]}: also a grid axis")
+    lengths = {len(v) for v in zipped.values()}
+    if len(lengths) > 1:
+        raise CampaignError("zip: every zipped axis needs the same number of values "
+                            f"({', '.join(f'{k}: {len(v)}' for k, v in zipped.items())})")
+    count = math.prod(len(v) for v in grid.values()) * (lengths.pop() if lengths else 1)
+    if count > MAX_RUNS:
+        raise CampaignError(f"grid: {count} runs is more than {MAX_RUNS}")
+    base_dir = path.parent if path else Path.cwd()
+    zip_rows = list(zip(*zipped.values())) if zipped else [()]
+    runs = []
+    for index, (point, zrow) in enumerate(itertools.product(itertools.product(*grid.values()), zip_rows)):
+        axes = dict(zip(grid, point)) | dict(zip(zipped, zrow))
+        d = copy.deepcopy(base)
+        for key, value in axes.items():
+            _set(d, key, value)
+        if isinstance(d.get("reference"), dict) and d["reference"].get("kind") == "table":
+            d["reference"]["_base_dir"] = str(base_dir)
+        try:
+            scenario = Scenario.from_dict(d, f"run{index}")
+        except CampaignError:
+            raise
+        except ValueError as exc:
+            where = f" ({', '.join(f'{k}={v!r}' for k, v in axes.items())})" if axes else ""
+            raise CampaignError(f"base.{exc}" if not axes else f"{exc} [run {index}{where}]") from None
+        runs.append(Run(index, axes, scenario))
+    return Campaign(meta.get("name", path.stem if path else "campaign"), meta.get("description", ""), timeout,
+                    meta.get("record", True), [*grid, *zipped], runs, source, path, base_dir)

@@ -1,0 +1,45 @@
+"""One campaign run inside a worker: the same ``simulate`` as ever, its outcome as plain data.
+
+Used by every executor (local pool, Dask), so a run gives the same numbers wherever it runs.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import traceback
+from dataclasses import dataclass
+
+from . import identity
+
+
+@dataclass
+class Task:
+    index: int
+    run_id: str
+    scenario: object            # crtube.controller.Scenario
+    record: bool
+
+
+def run_task(task: Task) -> dict:
+    """Never raises: an exception inside the run is a ``failed`` outcome with its message."""
+    from crtube.controller import simulate
+    started = time.perf_counter()
+    out = {"run_id": task.run_id, "index": task.index, "pid": os.getpid(), "fmu_checksum": identity.fmu_checksum(),
+           "code_checksum": identity.code_checksum()}
+    try:
+        result = simulate(task.scenario, noise_seed=identity.noise_seed(task.run_id))
+        out.update(status=result.status, message=result.message, metrics=result.metrics(),
+                   timeseries=result.to_pandas() if task.record else None)
+    except Exception as exc:  # a run that raises is recorded, never dropped
+        last = traceback.extract_tb(exc.__traceback__)[-1]
+        out.update(status="failed", message=f"{type(exc).__name__}: {exc} (at {os.path.basename(last.filename)}:"
+                                           f"{last.lineno})", metrics={}, timeseries=None)
+    out["wall_time"] = time.perf_counter() - started
+    return out
+
+
+def failed(task: Task, status: str, message: str) -> dict:
+    """The outcome of a run that never reported back (worker killed, timeout)."""
+    return {"run_id": task.run_id, "index": task.index, "pid": None, "fmu_checksum": None, "code_checksum": None,
+            "status": status, "message": message, "metrics": {}, "timeseries": None, "wall_time": None}

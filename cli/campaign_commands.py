@@ -1,0 +1,93 @@
+"""``crtube campaign ...``: plan, run, status and report of a campaign."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from .errors import reported_errors
+
+
+@click.group()
+def campaign() -> None:
+    """Parameter campaigns: a TOML file of sweeps, run in parallel into a Parquet dataset."""
+
+
+@campaign.command("plan")
+@click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
+def plan_cmd(file: Path) -> None:
+    """Print the number of runs and the table of expanded runs, without running anything."""
+    from crtube.campaigns import load, plan
+    with reported_errors():
+        c = load(file)
+        table = plan(c)
+        click.echo(f"{c.name}: {len(table)} runs over {len(c.axes)} axes ({', '.join(c.axes) or 'none'})")
+        click.echo(table.to_string(index=False))
+
+
+def _progress():
+    tty = sys.stderr.isatty()
+    last = [-1.0]
+
+    def show(done, failed, total, eta):
+        frac = done / total
+        if tty or done == total or frac - last[0] >= 0.1:
+            last[0] = frac
+            end = "\r" if tty and done < total else "\n"
+            click.echo(f"crtube: {done}/{total} runs done, {failed} failed, ETA {eta:5.0f} s", err=True, nl=False)
+            click.echo(end, err=True, nl=False)
+    return show
+
+
+@campaign.command("run")
+@click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True, help="Output folder.")
+@click.option("--workers", type=int, help="Worker processes (default: all cores).")
+@click.option("--executor", "executor_name", type=click.Choice(["local", "dask"]), default="local", show_default=True)
+@click.option("--scheduler", help="Dask scheduler address tcp://HOST:PORT (default: start a LocalCluster).")
+@click.option("--retry-failed", is_flag=True, help="Run again the runs recorded as failed, diverged or timed out.")
+@click.option("--strict", is_flag=True, help="Exit 1 on tube violations too.")
+def run_cmd(file, out, workers, executor_name, scheduler, retry_failed, strict):
+    """Run (or resume) a campaign. Exit 0 all runs completed, 1 some failed, diverged or timed out, 2 bad input."""
+    from crtube.campaigns import load, run
+    with reported_errors():
+        c = load(file)
+        try:
+            result = run(c, out, workers=workers, executor_name=executor_name, scheduler=scheduler,
+                         retry_failed=retry_failed, progress=_progress())
+        except KeyboardInterrupt:
+            click.echo(f"\ncrtube: interrupted; every finished run is recorded in {out}. "
+                       "Run the same command again to resume.", err=True)
+            sys.exit(130)
+        counts = ", ".join(f"{v} {k}" for k, v in sorted(result.counts.items()))
+        click.echo(f"crtube: {c.name}: {result.total} runs ({result.skipped} already recorded): {counts}", err=True)
+        click.echo(f"crtube: results in {out}/runs.parquet (pandas.read_parquet) and {out}/timeseries/", err=True)
+        sys.exit(result.exit_code(strict))
+
+
+@campaign.command("status")
+@click.argument("out", type=click.Path(file_okay=False, path_type=Path))
+def status_cmd(out):
+    """How far a campaign folder is: runs recorded, by status."""
+    from crtube.campaigns import status
+    with reported_errors():
+        s = status(out)
+        counts = ", ".join(f"{v} {k}" for k, v in sorted(s["counts"].items())) or "none"
+        click.echo(f"{s['name']}: {s['recorded']}/{s['runs']} runs recorded ({counts}); {s['missing']} to run; "
+                   f"started {s['started']}, last finished {s['finished']}")
+
+
+@campaign.command("report")
+@click.argument("out", type=click.Path(file_okay=False, path_type=Path))
+@click.option("--metric", "metrics", multiple=True, help="Metric to summarise (repeatable; default: a standard set).")
+@click.option("--overlay", multiple=True, help="run_id (or prefix) whose error to overlay in overlay.png (repeatable).")
+def report_cmd(out, metrics, overlay):
+    """Summary table grouped by the swept axes, and PNG figures in OUT/report/."""
+    from crtube.campaigns import report
+    with reported_errors():
+        r = report.report(out, metrics=metrics or None, overlay=overlay)
+        click.echo(r.table.to_string())
+        for p in r.figures:
+            click.echo(f"crtube: wrote {p}", err=True)
