@@ -53,10 +53,11 @@ class _Worker:
         self.conn.close()
 
 
-def run_local(tasks, *, workers: int | None = None, timeout: float | None = None, expected=None):
+def run_local(tasks, *, workers: int | None = None, timeout: float | None = None, expected=None, on_start=None):
     """Yield outcomes of ``tasks`` run on ``workers`` processes (default: all cores).
 
-    ``expected`` = (fmu_checksum, code_checksum): a worker reporting others is refused."""
+    ``expected`` = (fmu_checksum, code_checksum): a worker reporting others is refused.
+    ``on_start(pid, task)`` is called as each run is handed to a worker."""
     ctx = mp.get_context("spawn")  # a clean interpreter per worker: no inherited FMU handles or locks
     pending = collections.deque(tasks)
     n = max(1, min(workers or os.cpu_count() or 1, len(pending)))
@@ -68,6 +69,8 @@ def run_local(tasks, *, workers: int | None = None, timeout: float | None = None
             for w in pool:
                 if w.ready and w.task is None and pending:
                     w.give(pending.popleft())
+                    if on_start:
+                        on_start(w.proc.pid, w.task)
             waiting = {w.conn: w for w in pool}
             waiting.update({w.proc.sentinel: w for w in pool})
             for ready in wait(list(waiting), timeout=0.2):

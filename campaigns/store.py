@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-TIMING_COLUMNS = ("wall_time", "metric.wall_time", "worker_pid")
+TIMING_COLUMNS = ("wall_time", "worker_pid")  # how long and where: excluded when results are compared
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
@@ -105,17 +105,13 @@ class Store:
                 rows[row["run_id"]] = row
         return rows
 
-    def record(self, row: dict, series: pd.DataFrame | None) -> None:
-        """Make one run durable: its time series first, then its journal entry."""
+    def record(self, row: dict, series: bytes | None) -> None:
+        """Make one run durable: its time series (a Parquet file's bytes) first, then its journal entry."""
         rid = row["run_id"]
         if series is not None:
             d = self.series / f"run_id={rid}"
             d.mkdir(exist_ok=True)
-            tmp = d / f".part-0.parquet.tmp{os.getpid()}"
-            series.to_parquet(tmp, index=False)
-            with open(tmp, "rb") as f:
-                os.fsync(f.fileno())
-            os.replace(tmp, d / "part-0.parquet")
+            _atomic_write(d / "part-0.parquet", series)
         _atomic_write(self.journal / f"{rid}.json", json.dumps(row, default=_json_default, allow_nan=True).encode())
 
     def forget(self, run_ids) -> None:

@@ -30,13 +30,22 @@ def run_task(task: Task) -> dict:
     try:
         result = simulate(task.scenario, noise_seed=identity.noise_seed(task.run_id))
         out.update(status=result.status, message=result.message, metrics=result.metrics(),
-                   timeseries=result.to_pandas() if task.record else None)
+                   timeseries=_parquet_bytes(result) if task.record else None)
     except Exception as exc:  # a run that raises is recorded, never dropped
         last = traceback.extract_tb(exc.__traceback__)[-1]
         out.update(status="failed", message=f"{type(exc).__name__}: {exc} (at {os.path.basename(last.filename)}:"
                                            f"{last.lineno})", metrics={}, timeseries=None)
     out["wall_time"] = time.perf_counter() - started
     return out
+
+
+def _parquet_bytes(result) -> bytes:
+    """The record as a Parquet file, encoded here in the worker: the coordinator, the only
+    writer, then only puts bytes on disk (this keeps it from becoming the bottleneck)."""
+    import io
+    buf = io.BytesIO()
+    result.to_parquet(buf)
+    return buf.getvalue()
 
 
 def failed(task: Task, status: str, message: str) -> dict:

@@ -1,0 +1,275 @@
+"""Campaigns: parsing and refusal, identity, executors, resume after a kill, the written schema."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from crtube.campaigns import CampaignError, executor, identity, load, parse, plan, run
+from crtube.campaigns.store import TIMING_COLUMNS
+from crtube.campaigns.task import Task
+from crtube.cli.main import cli
+
+ROOT = Path(__file__).resolve().parents[1]
+
+SMALL = textwrap.dedent("""
+    [campaign]
+    name = "small"
+
+    [base]
+    reference = { kind = "sine", offset = [0.2, 0.3], amplitude = 1.0, omega = 2.0 }
+    disturbances = { torque_noise = 0.01 }
+
+    [base.sim]
+    duration = 0.3
+
+    [grid]
+    "controller.law" = ["proposed", "pt_smc"]
+    "controller.Tp" = { linspace = [0.2, 0.3, 2] }
+    "sim.seed" = [0, 1]
+    """)
+
+
+def write(tmp_path, text, name="c.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def numeric(df: pd.DataFrame) -> pd.DataFrame:
+    """What must be bitwise reproducible: every column but timings, rows by run_id."""
+    return df.drop(columns=[c for c in TIMING_COLUMNS if c in df.columns]).sort_values("run_id").reset_index(drop=True)
+
+
+def series(out: Path) -> dict:
+    return {p.parent.name: pd.read_parquet(p) for p in sorted((out / "timeseries").glob("run_id=*/part-0.parquet"))}
+
+
+# ---- spec ---------------------------------------------------------------------------------------
+
+def test_expansion_counts_grid_zip_and_ranges(tmp_path):
+    c = load(write(tmp_path, SMALL + '\n[zip]\n"controller.q_inf" = [0.01, 0.02]\n"controller.alpha" = [1.0, 2.0]\n'))
+    assert len(c.runs) == 2 * 2 * 2 * 2
+    assert c.axes == ["controller.law", "controller.Tp", "sim.seed", "controller.q_inf", "controller.alpha"]
+    assert {r.scenario.controller["Tp"] for r in c.runs} == {0.2, 0.3}
+    assert {(r.scenario.controller["q_inf"], r.scenario.controller["alpha"]) for r in c.runs} == {(0.01, 1.0),
+                                                                                                   (0.02, 2.0)}
+    r = parse({"grid": {"controller.sigma": {"logspace": [0.5, 2.0, 3]}, "sim.seed": {"range": [0, 4, 2]},
+                        "controller.alpha": {"random": {"low": 0.5, "high": 2.0, "n": 4, "seed": 7}}}})
+    assert len(r.runs) == 3 * 3 * 4
+    assert sorted({x.scenario.controller["sigma"] for x in r.runs}) == pytest.approx([0.5, 1.0, 2.0])
+    again = parse({"grid": {"controller.alpha": {"random": {"low": 0.5, "high": 2.0, "n": 4, "seed": 7}}}})
+    assert [x.scenario.controller["alpha"] for x in again.runs] == [x.scenario.controller["alpha"] for x in r.runs[:4]]
+
+
+@pytest.mark.parametrize("text,message", [
+    ('[grid]\n"controller.Tpp" = [0.2]\n', "controller.Tpp: unknown field"),
+    ('[grid]\n"controller.Tp" = ["fast"]\n', "controller.Tp: expected a number, got 'fast'"),
+    ('[grid]\n"controller.Tp" = [0.0]\n', "controller.Tp: 0.0 must be > 0"),
+    ('[base.sim]\nh = 0.5\n', "sim.h: 0.5 must be smaller than controller.Tp"),
+    ('[grid]\n"initial.theta" = [[0.9, 0.0]]\n', "e1(0) = 0.7 rad is outside the tube"),
+    ('[grid]\n"plant.m1" = [-0.01]\n', "plant.m1: -0.01 must be > 0"),
+    ('[grid]\n"controller.Tp" = []\n', "grid.controller.Tp: empty list of values"),
+    ('[zip]\n"controller.Tp" = [0.2, 0.3]\n"controller.Tc" = [0.2]\n', "zip: every zipped axis needs the same"),
+    ('[campaign]\nnmae = "x"\n', "campaign.nmae: unknown field"),
+    ('[bogus]\n', "bogus: unknown section"),
+    ('[base.reference]\nkind = "table"\npath = "missing.csv"\n', "reference.path: "),
+    ('[grid]\n"controller.Tp" = {linspace = [0.2, 0.3]}\n', "grid.controller.Tp.linspace: expected [start, stop, n]"),
+    ('[grid]\n"controller.law" = ["proposed", "proposed"]\n', "grid: runs 0 and 1 are the same scenario"),
+])
+def test_bad_campaigns_are_refused_naming_the_key_and_writing_nothing(tmp_path, text, message):
+    path = write(tmp_path, text)
+    out = tmp_path / "out"
+    result = CliRunner().invoke(cli, ["campaign", "run", str(path), "--out", str(out)])
+    assert result.exit_code == 2, result.output
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], result.output
+    assert not out.exists()
+
+
+def test_missing_campaign_file_is_bad_input(tmp_path):
+    result = CliRunner().invoke(cli, ["campaign", "plan", str(tmp_path / "nope.toml")])
+    assert result.exit_code == 2 and "does not exist" in result.output
+
+
+def test_a_table_reference_resolves_beside_the_file_and_its_content_is_its_identity(tmp_path):
+    t = np.linspace(0, 1, 101)
+    pd.DataFrame({"t": t, "y_r1": 0.2 + 0.1 * t, "y_r2": 0.3 + 0.1 * t}).to_csv(tmp_path / "ref.csv", index=False)
+    text = '[base.reference]\nkind = "table"\npath = "ref.csv"\n'
+    c = load(write(tmp_path, text))
+    rid = identity.run_id(c.runs[0].scenario)
+    (tmp_path / "ref.csv").write_text((tmp_path / "ref.csv").read_text().replace("0.2,", "0.2000001,", 1))
+    assert identity.run_id(load(write(tmp_path, text)).runs[0].scenario) != rid
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.recursive(st.none() | st.booleans() | st.integers(-5, 5) | st.floats(allow_nan=True) | st.text(max_size=8),
+                    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(
+                        st.sampled_from(["campaign", "base", "grid", "zip", "controller", "sim", "reference", "kind",
+                                         "controller.Tp", "sim.h", "initial.theta", "linspace", "random", "name",
+                                         "Tp", "h", "law", "x"]), inner, max_size=4),
+                    max_leaves=12))
+def test_random_malformed_campaigns_never_raise_anything_but_a_campaign_error(data):
+    try:
+        parse(data if isinstance(data, dict) else {"grid": data})
+    except ValueError:
+        pass  # CampaignError or a scenario's ValueError: both name the field
+
+
+# ---- execution ----------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def small_reference(tmp_path_factory):
+    """The small campaign on one worker: the dataset every other way of running must equal."""
+    tmp = tmp_path_factory.mktemp("ref")
+    c = load(write(tmp, SMALL))
+    out = run(c, tmp / "out", workers=1)
+    assert out.exit_code() == 0 and out.total == 8
+    return numeric(out.runs), series(tmp / "out")
+
+
+def test_two_workers_give_bitwise_the_same_dataset(tmp_path, small_reference):
+    c = load(write(tmp_path, SMALL))
+    out = run(c, tmp_path / "out", workers=2)
+    pd.testing.assert_frame_equal(numeric(out.runs), small_reference[0])
+    got = series(tmp_path / "out")
+    assert got.keys() == small_reference[1].keys()
+    for k in got:
+        pd.testing.assert_frame_equal(got[k], small_reference[1][k])
+    assert out.runs["worker_pid"].nunique() == 2
+
+
+def test_dask_local_cluster_gives_bitwise_the_same_dataset(tmp_path, small_reference):
+    pytest.importorskip("dask.distributed")
+    c = load(write(tmp_path, SMALL))
+    out = run(c, tmp_path / "out", workers=2, executor_name="dask")
+    pd.testing.assert_frame_equal(numeric(out.runs), small_reference[0])
+    for k, v in series(tmp_path / "out").items():
+        pd.testing.assert_frame_equal(v, small_reference[1][k])
+
+
+def test_resume_after_kill_9_of_the_coordinator_equals_an_uninterrupted_run(tmp_path, small_reference):
+    path = write(tmp_path, SMALL)
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "crtube.cli", "campaign", "run", str(path), "--out", str(out), "--workers", "1"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if len(list(out.glob("journal/*.json"))) >= 3:
+            break
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGKILL)  # the coordinator and its workers, mid-campaign
+    proc.wait()
+    recorded = len(list((out / "journal").glob("*.json")))
+    assert 3 <= recorded < 8, f"{recorded} runs were recorded before the kill"
+    result = CliRunner().invoke(cli, ["campaign", "run", str(path), "--out", str(out), "--workers", "1"])
+    assert result.exit_code == 0, result.output
+    assert f"({recorded} already recorded)" in result.output
+    pd.testing.assert_frame_equal(numeric(pd.read_parquet(out / "runs.parquet")), small_reference[0])
+    for k, v in series(out).items():
+        pd.testing.assert_frame_equal(v, small_reference[1][k])
+
+
+def _tasks(n=3, duration=0.2):
+    c = parse({"base": {"sim": {"duration": duration}}, "grid": {"sim.seed": list(range(n))}})
+    return [Task(r.index, identity.run_id(r.scenario), r.scenario, False) for r in c.runs]
+
+
+def test_a_killed_worker_costs_one_retried_run():
+    tasks = _tasks(4)
+    killed = []
+
+    def kill_once(pid, task):
+        if task.index == 1 and not killed:
+            killed.append(pid)
+            os.kill(pid, signal.SIGKILL)
+
+    outcomes = list(executor.run_local(tasks, workers=2, on_start=kill_once))
+    assert killed
+    assert sorted(o["index"] for o in outcomes) == [0, 1, 2, 3]
+    assert all(o["status"] == "ok" for o in outcomes)
+
+
+def test_a_run_that_kills_two_workers_is_recorded_as_failed():
+    tasks = _tasks(3)
+
+    def kill(pid, task):
+        if task.index == 2:
+            os.kill(pid, signal.SIGKILL)
+
+    outcomes = {o["index"]: o for o in executor.run_local(tasks, workers=2, on_start=kill)}
+    assert outcomes[2]["status"] == "failed" and "killed a worker 2 times" in outcomes[2]["message"]
+    assert outcomes[0]["status"] == outcomes[1]["status"] == "ok"
+
+
+def test_a_run_over_the_timeout_is_stopped_and_recorded(tmp_path):
+    text = '[campaign]\ntimeout = 1.0\n[base.sim]\nduration = 60.0\nh = 1e-5\nmethod = "fmpy"\n'
+    out = tmp_path / "out"
+    result = CliRunner().invoke(cli, ["campaign", "run", str(write(tmp_path, text)), "--out", str(out)])
+    assert result.exit_code == 1, result.output
+    runs = pd.read_parquet(out / "runs.parquet")
+    assert runs.status.tolist() == ["timeout"] and "per-run timeout of 1 s" in runs.message[0]
+
+
+def test_failed_runs_are_recorded_and_retried_on_request(tmp_path):
+    text = ('[base.sim]\nduration = 0.2\n[grid]\n"disturbances.steps" = [[], [[1, 0.1, 1e4]]]\n'
+            '[base.disturbances]\nu_max = 1.0\n')
+    path, out = write(tmp_path, text), tmp_path / "out"
+    first = CliRunner().invoke(cli, ["campaign", "run", str(path), "--out", str(out)])
+    assert first.exit_code == 1 and "1 diverged, 1 tube_violated" in first.output
+    again = CliRunner().invoke(cli, ["campaign", "run", str(path), "--out", str(out), "--retry-failed"])
+    assert again.exit_code == 1 and "(1 already recorded)" in again.output
+
+
+def test_an_output_folder_of_another_campaign_is_refused(tmp_path, small_reference):
+    out = tmp_path / "out"
+    run(load(write(tmp_path, '[base.sim]\nduration = 0.1\n')), out, workers=1)
+    result = CliRunner().invoke(cli, ["campaign", "run", str(write(tmp_path, SMALL, "small.toml")), "--out", str(out)])
+    assert result.exit_code == 2 and "holds another campaign" in result.output
+
+
+def test_plan_status_and_report(tmp_path, small_reference):
+    path = write(tmp_path, SMALL)
+    shown = CliRunner().invoke(cli, ["campaign", "plan", str(path)])
+    assert shown.exit_code == 0 and shown.output.startswith("small: 8 runs over 3 axes")
+    assert len(plan(load(path))) == 8
+    out = tmp_path / "out"
+    run(load(path), out, workers=2)
+    st_ = CliRunner().invoke(cli, ["campaign", "status", str(out)])
+    assert "8/8 runs recorded" in st_.output
+    rep = CliRunner().invoke(cli, ["campaign", "report", str(out), "--overlay", small_reference[0].run_id[0][:8]])
+    assert rep.exit_code == 0, rep.output
+    assert (out / "report" / "settling_time_1.png").stat().st_size > 5000
+    assert (out / "report" / "overlay.png").is_file() and (out / "report" / "summary.csv").is_file()
+
+
+def _documented(section: str):
+    text = (ROOT / "docs" / "results.md").read_text().split(f"## {section}", 1)[1].split("\n## ", 1)[0]
+    names = set(re.findall(r"^\| `([^`]+)` \|", text, re.M))
+    patterns = [re.compile(p) for p in re.findall(r"^\| pattern `([^`]+)` \|", text, re.M)]
+    return names, patterns
+
+
+@pytest.mark.parametrize("section", ["runs.parquet", "timeseries"])
+def test_the_written_schema_is_the_documented_one(section, small_reference):
+    names, patterns = _documented(section)
+    if section == "runs.parquet":
+        columns = set(small_reference[0].columns) | set(TIMING_COLUMNS)
+    else:
+        columns = set(next(iter(small_reference[1].values())).columns)
+    assert names <= columns, names - columns
+    undocumented = {c for c in columns if c not in names and not any(p.fullmatch(c) for p in patterns)}
+    assert undocumented == set()
