@@ -273,3 +273,22 @@ def test_the_written_schema_is_the_documented_one(section, small_reference):
     assert names <= columns, names - columns
     undocumented = {c for c in columns if c not in names and not any(p.fullmatch(c) for p in patterns)}
     assert undocumented == set()
+
+
+def test_convergence_campaign_reports_first_order_against_the_continuous_run(tmp_path):
+    text = (ROOT / "campaigns" / "convergence.toml").read_text().replace("[base]", "[base.sim]\nduration = 1.0\n\n[base]")
+    out = tmp_path / "out"
+    result = run(load(write(tmp_path, text)), out, workers=2)
+    assert result.exit_code() == 0
+    from crtube.campaigns import report
+    r = report.report(out)
+    assert (out / "report" / "convergence.png").is_file()
+    d = r.table["max_dtheta_vs_continuous"].dropna()
+    h = np.array([idx[1] for idx in d.index])
+    ratio = d.to_numpy() / h  # first order: the error over h is the same for every h (7.8 over the first second)
+    assert ratio.max() / ratio.min() < 1.1 and np.all((ratio > 5) & (ratio < 10)), dict(zip(h, ratio))
+
+
+def test_shipped_campaigns_expand():
+    for name, runs in (("paper", 18), ("robustness", 72), ("convergence", 7)):
+        assert len(load(ROOT / "campaigns" / f"{name}.toml").runs) == runs
