@@ -161,26 +161,34 @@ def test_dask_local_cluster_gives_bitwise_the_same_dataset(tmp_path, small_refer
         pd.testing.assert_frame_equal(v, small_reference[1][k])
 
 
-def test_resume_after_kill_9_of_the_coordinator_equals_an_uninterrupted_run(tmp_path, small_reference):
-    path = write(tmp_path, SMALL)
+RESUMABLE = SMALL.replace('"sim.seed" = [0, 1]', '"sim.seed" = { range = [0, 9, 1] }').replace("duration = 0.3",
+                                                                                                 "duration = 1.0")
+
+
+def test_resume_after_kill_9_of_the_coordinator_equals_an_uninterrupted_run(tmp_path):
+    """40 runs: the coordinator and its worker are killed after the third is journaled."""
+    path = write(tmp_path, RESUMABLE)
+    reference = run(load(path), tmp_path / "uninterrupted", workers=1)
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "crtube.cli", "campaign", "run", str(path), "--out", str(out), "--workers", "1"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and proc.poll() is None:
-        if len(list(out.glob("journal/*.json"))) >= 3:
-            break
-        time.sleep(0.02)
-    os.killpg(proc.pid, signal.SIGKILL)  # the coordinator and its workers, mid-campaign
+    while time.monotonic() < deadline and proc.poll() is None and len(list(out.glob("journal/*.json"))) < 3:
+        time.sleep(0.01)
+    assert proc.poll() is None, f"the campaign ended before it could be killed: {proc.stderr.read()[-500:]}"
+    os.killpg(proc.pid, signal.SIGKILL)  # the coordinator and its worker, mid-campaign
     proc.wait()
     recorded = len(list((out / "journal").glob("*.json")))
-    assert 3 <= recorded < 8, f"{recorded} runs were recorded before the kill"
+    assert 3 <= recorded < 40, f"{recorded} runs were recorded before the kill"
     result = CliRunner().invoke(cli, ["campaign", "run", str(path), "--out", str(out), "--workers", "1"])
-    assert result.exit_code == 0, result.output
+    assert result.exit_code == reference.exit_code(), result.output  # (some noisy runs diverge: a result)
     assert f"({recorded} already recorded)" in result.output
-    pd.testing.assert_frame_equal(numeric(pd.read_parquet(out / "runs.parquet")), small_reference[0])
-    for k, v in series(out).items():
-        pd.testing.assert_frame_equal(v, small_reference[1][k])
+    pd.testing.assert_frame_equal(numeric(pd.read_parquet(out / "runs.parquet")), numeric(reference.runs))
+    expected = series(tmp_path / "uninterrupted")
+    got = series(out)
+    assert got.keys() == expected.keys()
+    for k, v in got.items():
+        pd.testing.assert_frame_equal(v, expected[k])
 
 
 def _tasks(n=3, duration=0.2):
