@@ -1,0 +1,173 @@
+"""The parts as other FMI tools see them: the controller FMU, the plant and controller co-simulated
+by a plain fmpy master, the SSP system file."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+from fmpy.validation import validate_fmu
+
+from crtube.controller import paper_case, simulate
+from crtube.controller.fmu_export import export_controller
+from crtube.fmu import loader
+
+H = 1e-5
+STATES = ("theta1", "theta2", "omega1", "omega2")
+
+
+@pytest.fixture(scope="module")
+def controller_fmu(tmp_path_factory):
+    return export_controller(tmp_path_factory.mktemp("ctl"), paper_case(1))
+
+
+def in_fresh_process(fn, *args):
+    """Run fn(*args) in a new interpreter. pythonfmu 0.7's binary supports one instance per
+    process lifetime: a second one, live or after a free, crashes (NTNU-IHB/PythonFMU#228, #213)."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+    with ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn")) as pool:
+        return pool.submit(fn, *args).result()
+
+
+def _controller(fmu_path):
+    md = read_model_description(str(fmu_path))
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu_path)), modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName="ctl")
+    fmu.instantiate()
+    return fmu, {v.name: v.valueReference for v in md.modelVariables}
+
+
+def _plant():
+    pv = loader.value_references()
+    fmu = loader.instantiate("CoSimulation", instance_name="plant")
+    _restart_plant(fmu, pv)
+    return fmu, pv
+
+
+def _restart_plant(fmu, pv):
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.setReal([pv["max_step"]], [H])
+    fmu.exitInitializationMode()
+
+
+def _free(*fmus):
+    for fmu in fmus:  # while the interpreter is alive: pythonfmu releases its Python objects here
+        fmu.terminate()
+        fmu.freeInstance()
+
+
+def _start(ctl, cv, x0):
+    ctl.setupExperiment(startTime=0.0)
+    ctl.enterInitializationMode()
+    ctl.setReal([cv[n] for n in STATES], list(x0))
+    ctl.exitInitializationMode()
+
+
+def _master(plant, pv, ctl, cv, steps, record_every=100, k0=0):
+    """Master order at t_k: set theta_k -> read tau_k -> plant step -> controller step."""
+    rows = []
+    S = [pv[n] for n in STATES]
+    for k in range(k0, k0 + steps + 1):
+        t = k * H
+        x = plant.getReal(S)
+        ctl.setReal([cv[n] for n in STATES], x)
+        tau = ctl.getReal([cv["tau1"], cv["tau2"]])
+        if k % record_every == 0:
+            rows.append([t, *x, *tau])
+        if k == k0 + steps:
+            break
+        plant.setReal([pv["tau1"], pv["tau2"]], tau)
+        plant.doStep(currentCommunicationPoint=t, communicationStepSize=H)
+        ctl.doStep(currentCommunicationPoint=t, communicationStepSize=H)
+    return np.array(rows)
+
+
+def test_controller_fmu_validates(controller_fmu):
+    assert validate_fmu(str(controller_fmu)) == []
+    md = read_model_description(str(controller_fmu))
+    names = {v.name: v for v in md.modelVariables}
+    assert all(names[n].causality == "input" for n in STATES + ("yr1", "dyr1", "ddyr2"))
+    assert all(names[n].causality == "output" for n in ("tau1", "tau2", "e1", "b_lo1", "s2", "violated"))
+    assert names["Tp"].causality == "parameter" and names["neurons"].type == "Integer"
+    assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+    assert md.coSimulation.canBeInstantiatedOnlyOncePerProcess
+
+
+def _cosimulate(fmu_path, steps):
+    ctl, cv = _controller(fmu_path)
+    p, pv = _plant()
+    _start(ctl, cv, p.getReal([pv[n] for n in STATES]))
+    got = _master(p, pv, ctl, cv, steps=steps)
+    _free(ctl, p)
+    return got
+
+
+def test_plant_and_controller_fmus_in_a_plain_fmpy_master_match_crtube_simulate(controller_fmu):
+    got = in_fresh_process(_cosimulate, controller_fmu, 3000)
+    ref = simulate(paper_case(1).with_overrides(['sim.interface="CoSimulation"']), duration=3000 * H).to_pandas()
+    for j, col in enumerate(("t", *STATES, "u1", "u2")):
+        a = ref[col].to_numpy()[:len(got)]
+        assert np.abs(a - got[:, j]).max() <= 1e-9 * max(1.0, np.abs(a).max()), col
+
+
+def _state_round_trips(fmu_path):
+    ctl, cv = _controller(fmu_path)
+    p, pv = _plant()
+    x0 = p.getReal([pv[n] for n in STATES])
+    _start(ctl, cv, x0)
+    first = _master(p, pv, ctl, cv, steps=500)
+    c_state, p_state = ctl.getFMUstate(), p.getFMUstate()
+    ahead = _master(p, pv, ctl, cv, steps=300, k0=500)
+    ctl.setFMUstate(c_state)
+    p.setFMUstate(p_state)
+    again = _master(p, pv, ctl, cv, steps=300, k0=500)
+    blob = ctl.serializeFMUstate(c_state)
+    _master(p, pv, ctl, cv, steps=100, k0=800)  # move on, then come back through the bytes
+    ctl.setFMUstate(ctl.deSerializeFMUstate(blob))
+    p.setFMUstate(p_state)
+    through_bytes = _master(p, pv, ctl, cv, steps=300, k0=500)
+    ctl.reset()
+    p.reset()
+    _restart_plant(p, pv)
+    _start(ctl, cv, x0)
+    after_reset = _master(p, pv, ctl, cv, steps=500)
+    _free(ctl, p)
+    return first, ahead, again, through_bytes, after_reset
+
+
+def test_controller_state_round_trips_and_reset_restarts(controller_fmu):
+    first, ahead, again, through_bytes, after_reset = in_fresh_process(_state_round_trips, controller_fmu)
+    assert np.array_equal(again, ahead)
+    assert np.array_equal(through_bytes, ahead)
+    assert np.array_equal(after_reset, first)
+
+
+def _torques(fmu_path, reference_inputs, steps=50):
+    from crtube.controller import references
+    ctl, cv = _controller(fmu_path)
+    p, pv = _plant()
+    x0 = p.getReal([pv[n] for n in STATES])
+    ref = references.build(paper_case(1).reference)
+    names = [cv[n] for n in ("yr1", "yr2", "dyr1", "dyr2", "ddyr1", "ddyr2")]
+    ctl.setupExperiment(startTime=0.0)
+    ctl.enterInitializationMode()
+    ctl.setBoolean([cv["use_reference_inputs"]], [reference_inputs])
+    ctl.setReal([cv[n] for n in STATES], list(x0))
+    ctl.setReal(names, [v for a in ref(0.0) for v in a])
+    ctl.exitInitializationMode()
+    out = []
+    for k in range(steps):
+        if reference_inputs:
+            ctl.setReal(names, [v for a in ref(k * H) for v in a])
+        out.append(ctl.getReal([cv["tau1"], cv["tau2"]]))
+        ctl.doStep(currentCommunicationPoint=k * H, communicationStepSize=H)
+    _free(ctl, p)
+    return out
+
+
+def test_reference_through_the_inputs(controller_fmu):
+    """use_reference_inputs: the master feeds y_r; fed the scenario's own sine it changes nothing."""
+    assert in_fresh_process(_torques, controller_fmu, True) == in_fresh_process(_torques, controller_fmu, False)
