@@ -56,22 +56,47 @@ def simulate_cmd(stop_time: float, step: float, tau: tuple[float, float], every:
             index=False, float_format=lambda x: f"{x: .6f}"))
 
 
+def _scenario(case, law_name, settings):
+    from crtube.controller import paper_case
+    sc = paper_case(int(case[-1]))
+    if law_name:
+        settings = (f'controller.law="{law_name}"', *settings)
+    return sc.with_overrides(list(settings)) if settings else sc
+
+
+SCENARIO_OPTIONS = [
+    click.option("--case", type=click.Choice(["paper1", "paper2", "paper3"]), default="paper1", show_default=True,
+                 help="Scenario whose controller, tube and reference the FMU starts from."),
+    click.option("--controller", "law_name", help="Control law (proposed, no_rl, const_mu, no_tube, "
+                                                   "computed_torque_pd, pt_smc)."),
+    click.option("--set", "settings", multiple=True, metavar="KEY=VALUE",
+                 help="Override a field, e.g. controller.Tp=0.5."),
+]
+
+
+def scenario_options(f):
+    for option in reversed(SCENARIO_OPTIONS):
+        f = option(f)
+    return f
+
+
 @fmu.command("export-controller")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
               help="Folder to write CrtubeController.fmu into.")
-@click.option("--case", type=click.Choice(["paper1", "paper2", "paper3"]), default="paper1", show_default=True,
-              help="Scenario whose controller, tube and reference the FMU starts from.")
-@click.option("--controller", "law_name", help="Control law (proposed, no_rl, const_mu, no_tube, "
-                                                "computed_torque_pd, pt_smc).")
-@click.option("--set", "settings", multiple=True, metavar="KEY=VALUE", help="Override a field, e.g. controller.Tp=0.5.")
+@scenario_options
 def export_controller_cmd(out_dir, case, law_name, settings):
     """Write the controller as an FMI 2.0 co-simulation FMU (needs a Python with crtube at run time)."""
-    from crtube.controller import paper_case
     from crtube.controller.fmu_export import export_controller
     with reported_errors():
-        sc = paper_case(int(case[-1]))
-        if law_name:
-            settings = (f'controller.law="{law_name}"', *settings)
-        if settings:
-            sc = sc.with_overrides(list(settings))
-        click.echo(export_controller(out_dir, sc))
+        click.echo(export_controller(out_dir, _scenario(case, law_name, settings)))
+
+
+@fmu.command("export-system")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="Folder to write ContinuumRobotLoop.ssp into.")
+@scenario_options
+def export_system_cmd(out_dir, case, law_name, settings):
+    """Write the closed loop (plant FMU + controller FMU + connections) as an SSP 1.0 file."""
+    from crtube.controller.fmu_export import export_system
+    with reported_errors():
+        click.echo(export_system(out_dir, _scenario(case, law_name, settings)))

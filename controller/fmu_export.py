@@ -1,4 +1,5 @@
-"""Export the controller as an FMI 2.0 co-simulation FMU (pythonfmu), CrtubeController.fmu.
+"""Export the controller as an FMI 2.0 co-simulation FMU (pythonfmu), CrtubeController.fmu,
+and the closed loop as an SSP 1.0 system, ContinuumRobotLoop.ssp.
 
 The FMU holds a five-line script that subclasses ``fmu_slave.CrtubeControllerBase`` with the
 resolved scenario; the law itself stays in crtube. At run time the FMU needs a Python with
@@ -74,3 +75,77 @@ def _declare_initial_unknowns(fmu: Path) -> None:
         for i, data in entries.items():
             zf.writestr(i, data)
     tmp.replace(fmu)
+
+
+SSD_NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+          "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+          "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
+LOOP = (("theta1", "rad"), ("theta2", "rad"), ("omega1", "rad/s"), ("omega2", "rad/s"))
+TORQUES = (("tau1", "N.m"), ("tau2", "N.m"))
+UNITS = {"rad": {"rad": "1"}, "rad/s": {"rad": "1", "s": "-1"}, "N.m": {"kg": "1", "m": "2", "s": "-2"}}
+
+
+def system_description(scenario: Scenario, plant_fmu: str, controller_fmu: str) -> bytes:
+    """SystemStructure.ssd (SSP 1.0): the plant and the controller, wired state -> controller ->
+    torque -> plant, with the plant's RK4 sub-step bound to the scenario's h."""
+    import xml.etree.ElementTree as ET
+    for prefix, uri in SSD_NS.items():
+        ET.register_namespace(prefix, uri)
+    q = lambda ns, tag: f"{{{SSD_NS[ns]}}}{tag}"  # noqa: E731
+    root = ET.Element(q("ssd", "SystemStructureDescription"), {"version": "1.0", "name": "ContinuumRobotLoop"})
+    system = ET.SubElement(root, q("ssd", "System"), {"name": "loop"})
+    elements = ET.SubElement(system, q("ssd", "Elements"))
+
+    def component(name, source, inputs, outputs, parameters=None):
+        c = ET.SubElement(elements, q("ssd", "Component"),
+                          {"name": name, "type": "application/x-fmu-sharedlibrary", "source": source})
+        conns = ET.SubElement(c, q("ssd", "Connectors"))
+        for kind, items in (("input", inputs), ("output", outputs)):
+            for var, unit in items:
+                ET.SubElement(ET.SubElement(conns, q("ssd", "Connector"), {"name": var, "kind": kind}),
+                              q("ssc", "Real"), {"unit": unit})
+        if parameters:
+            binding = ET.SubElement(ET.SubElement(c, q("ssd", "ParameterBindings")), q("ssd", "ParameterBinding"))
+            values = ET.SubElement(binding, q("ssd", "ParameterValues"))
+            pset = ET.SubElement(values, q("ssv", "ParameterSet"), {"version": "1.0", "name": name})
+            params = ET.SubElement(pset, q("ssv", "Parameters"))
+            for pname, value in parameters.items():
+                ET.SubElement(ET.SubElement(params, q("ssv", "Parameter"), {"name": pname}), q("ssv", "Real"),
+                              {"value": repr(float(value))})
+
+    h = scenario.sim["h"] / scenario.sim["substeps"]
+    # the true plant's parameters (mismatch applied) as Real parameters; mounting stays its default
+    plant = {k: v for k, v in scenario.plant_parameters().items() if k != "mounting"}
+    component("plant", plant_fmu, TORQUES, LOOP, {"max_step": h, **plant})
+    component("controller", controller_fmu, LOOP, TORQUES)
+    connections = ET.SubElement(system, q("ssd", "Connections"))
+    for var, _ in LOOP:
+        ET.SubElement(connections, q("ssd", "Connection"), {"startElement": "plant", "startConnector": var,
+                                                           "endElement": "controller", "endConnector": var})
+    for var, _ in TORQUES:
+        ET.SubElement(connections, q("ssd", "Connection"), {"startElement": "controller", "startConnector": var,
+                                                           "endElement": "plant", "endConnector": var})
+    units = ET.SubElement(root, q("ssd", "Units"))
+    for name, exps in UNITS.items():
+        ET.SubElement(ET.SubElement(units, q("ssc", "Unit"), {"name": name}), q("ssc", "BaseUnit"), exps)
+    ET.SubElement(root, q("ssd", "DefaultExperiment"), {"startTime": "0.0", "stopTime": repr(float(scenario.sim["duration"]))})
+    ET.indent(root)
+    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8")
+
+
+def export_system(out_dir: str | Path, scenario: Scenario) -> Path:
+    """Write ``out_dir/ContinuumRobotLoop.ssp``: the SSD and both FMUs under resources/."""
+    import zipfile
+
+    from crtube.fmu import fmu_path
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="crtube-ssp-") as tmp:
+        controller = export_controller(tmp, scenario)
+        ssp = out_dir / "ContinuumRobotLoop.ssp"
+        with zipfile.ZipFile(ssp, "w", zipfile.ZIP_DEFLATED) as zf:
+            zf.writestr("SystemStructure.ssd", system_description(scenario, "resources/ContinuumRobot.fmu",
+                                                                  f"resources/{controller.name}"))
+            zf.write(fmu_path(), "resources/ContinuumRobot.fmu")
+            zf.write(controller, f"resources/{controller.name}")
+    return ssp

@@ -3,6 +3,9 @@ by a plain fmpy master, the SSP system file."""
 
 from __future__ import annotations
 
+import tempfile
+from pathlib import Path
+
 import numpy as np
 import pytest
 from fmpy import extract, read_model_description
@@ -171,3 +174,44 @@ def _torques(fmu_path, reference_inputs, steps=50):
 def test_reference_through_the_inputs(controller_fmu):
     """use_reference_inputs: the master feeds y_r; fed the scenario's own sine it changes nothing."""
     assert in_fresh_process(_torques, controller_fmu, True) == in_fresh_process(_torques, controller_fmu, False)
+
+
+@pytest.fixture(scope="module")
+def system_file(tmp_path_factory):
+    from crtube.controller.fmu_export import export_system
+    return export_system(tmp_path_factory.mktemp("ssp"), paper_case(1))
+
+
+def test_system_file_validates_against_the_ssp_schema_and_names_existing_connectors(system_file):
+    import zipfile
+
+    from fmpy.ssp.ssd import read_ssd
+    ssd = read_ssd(str(system_file), validate=True)  # SSP 1.0 XML schema, shipped with fmpy
+    assert [c.name for c in ssd.system.elements] == ["plant", "controller"]
+    with zipfile.ZipFile(system_file) as zf:
+        tmp = Path(tempfile.mkdtemp())
+        zf.extractall(tmp)
+    for comp in ssd.system.elements:
+        md = read_model_description(str(tmp / comp.source))
+        variables = {v.name: v for v in md.modelVariables}
+        for conn in comp.connectors:
+            assert conn.name in variables, (comp.name, conn.name)
+            assert variables[conn.name].causality == conn.kind, (comp.name, conn.name)
+    ends = {(c.startElement, c.startConnector, c.endElement, c.endConnector) for c in ssd.system.connections}
+    assert ("plant", "theta1", "controller", "theta1") in ends and ("controller", "tau2", "plant", "tau2") in ends
+
+
+def _simulate_ssp(path):
+    from fmpy.ssp.simulation import simulate_ssp
+    r = simulate_ssp(str(path), stop_time=0.02, step_size=H)
+    return {name: r[name] for name in r.dtype.names}
+
+
+def test_fmpy_runs_the_system_file(system_file):
+    """fmpy's own SSP master is a Jacobi one (every FMU steps, then outputs are exchanged), so
+    the torque lags one step behind crtube's order; the loop still follows crtube simulate."""
+    r = in_fresh_process(_simulate_ssp, system_file)
+    ref = simulate(paper_case(1), duration=0.02).to_pandas()
+    for col in ("theta1", "theta2"):
+        got = np.interp(ref.t.to_numpy(), r["time"] + H, r[f"plant.{col}"])  # recorded after each step
+        assert np.abs(got - ref[col].to_numpy()).max() < 2e-4
