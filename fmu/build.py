@@ -28,8 +28,8 @@ except ImportError:
 
 HERE = Path(__file__).resolve().parent
 C_DIR = HERE / "c"
-C_SOURCES = ("robot.c", "fmi2_glue.c")
-C_HEADERS = ("robot.h",)
+C_SOURCES = ("robot.c", "instance.c", "fmi2_glue.c")
+C_HEADERS = ("robot.h", "instance.h")
 GENERATED_HEADER = "crtube_variables.h"
 FMU_NAME = V.MODEL_NAME + ".fmu"
 CFLAGS = ("-std=c99", "-O2", "-fno-math-errno", "-fPIC", "-shared", "-ffp-contract=off", "-fvisibility=hidden",
