@@ -17,11 +17,13 @@ def fmu() -> None:
 @fmu.command("build")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
               help="Folder to write ContinuumRobot.fmu into.")
-def build_cmd(out_dir: Path) -> None:
+@click.option("--fmi-version", type=click.Choice(["2", "3"]), default="2", show_default=True,
+              help="FMI 2.0 or FMI 3.0 (both: ModelExchange and CoSimulation).")
+def build_cmd(out_dir: Path, fmi_version: str) -> None:
     """Compile the plant FMU from crtube's C sources for use in other FMI tools."""
     from crtube.fmu import build_fmu
     with reported_errors():
-        click.echo(build_fmu(out_dir))
+        click.echo(build_fmu(out_dir, fmi_version=int(fmi_version)))
 
 
 @fmu.command("info")

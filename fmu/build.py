@@ -28,8 +28,15 @@ except ImportError:
 
 HERE = Path(__file__).resolve().parent
 C_DIR = HERE / "c"
-C_SOURCES = ("robot.c", "instance.c", "fmi2_glue.c")
+C_COMMON = ("robot.c", "instance.c")
+C_GLUE = {2: "fmi2_glue.c", 3: "fmi3_glue.c"}
 C_HEADERS = ("robot.h", "instance.h")
+FMI_VERSIONS = tuple(C_GLUE)
+
+
+def c_sources(fmi_version: int) -> tuple[str, ...]:
+    return C_COMMON + (C_GLUE[fmi_version],)
+
 GENERATED_HEADER = "crtube_variables.h"
 FMU_NAME = V.MODEL_NAME + ".fmu"
 CFLAGS = ("-std=c99", "-O2", "-fno-math-errno", "-fPIC", "-shared", "-ffp-contract=off", "-fvisibility=hidden",
@@ -47,7 +54,8 @@ class BuildError(RuntimeError):
 def source_checksum() -> str:
     """SHA-256 over everything the FMU is generated from: C sources, the variable table, this file."""
     h = hashlib.sha256()
-    for path in [C_DIR / f for f in C_SOURCES + C_HEADERS] + [HERE / "variables.py", Path(__file__)]:
+    for path in [C_DIR / f for f in C_COMMON + tuple(C_GLUE.values()) + C_HEADERS] + [HERE / "variables.py",
+                                                                                     Path(__file__)]:
         h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
     return h.hexdigest()
 
@@ -99,33 +107,46 @@ def generate_header(guid: str) -> str:
     return "\n".join(lines)
 
 
-def generate_model_description(guid: str) -> str:
+def generate_model_description(guid: str, fmi_version: int = 2) -> str:
+    """modelDescription.xml for FMI 2.0 or 3.0: the same variables, each version's vocabulary."""
+    v3 = fmi_version == 3
     vrs = V.value_references()
-    index = {v.name: i + 1 for i, v in enumerate(V.VARIABLES)}  # ModelStructure indices are 1-based
+    # FMI 2.0 ModelStructure names variables by 1-based position, FMI 3.0 by value reference
+    ref = {v.name: str(vrs[v.name] if v3 else i + 1) for i, v in enumerate(V.VARIABLES)}
     root = ET.Element("fmiModelDescription", {
-        "fmiVersion": "2.0", "modelName": V.MODEL_NAME, "guid": guid,
+        "fmiVersion": "3.0" if v3 else "2.0", "modelName": V.MODEL_NAME, ("instantiationToken" if v3 else "guid"): guid,
         "description": "Planar two-section cable-driven continuum robot (constant curvature), crtube",
         "author": "crtube developers", "version": _version(), "license": "MIT",
         "generationTool": f"crtube {_version()}", "variableNamingConvention": "structured",
-        "numberOfEventIndicators": "0"})
-    common = {"modelIdentifier": V.MODEL_NAME, "canGetAndSetFMUstate": "true",
-              "canSerializeFMUstate": "true", "canBeInstantiatedOnlyOncePerProcess": "false",
-              "canNotUseMemoryManagementFunctions": "false", "providesDirectionalDerivative": "false"}
-    for tag, extra in (("ModelExchange", {"completedIntegratorStepNotNeeded": "true"}),
-                       ("CoSimulation", {"canHandleVariableCommunicationStepSize": "true",
-                                         "canInterpolateInputs": "false", "maxOutputDerivativeOrder": "0",
-                                         "canRunAsynchronuously": "false"})):
+        **({} if v3 else {"numberOfEventIndicators": "0"})})
+    state_ = "FMUState" if v3 else "FMUstate"
+    common = {"modelIdentifier": V.MODEL_NAME, f"canGetAndSet{state_}": "true", f"canSerialize{state_}": "true",
+              "canBeInstantiatedOnlyOncePerProcess": "false",
+              ("providesDirectionalDerivatives" if v3 else "providesDirectionalDerivative"): "false"}
+    if v3:
+        interfaces = (("ModelExchange", {"needsCompletedIntegratorStep": "false"}),
+                      ("CoSimulation", {"canHandleVariableCommunicationStepSize": "true", "hasEventMode": "false",
+                                        "maxOutputDerivativeOrder": "0", "providesIntermediateUpdate": "false",
+                                        "canReturnEarlyAfterIntermediateUpdate": "false"}))
+    else:
+        common["canNotUseMemoryManagementFunctions"] = "false"
+        interfaces = (("ModelExchange", {"completedIntegratorStepNotNeeded": "true"}),
+                      ("CoSimulation", {"canHandleVariableCommunicationStepSize": "true",
+                                        "canInterpolateInputs": "false", "maxOutputDerivativeOrder": "0",
+                                        "canRunAsynchronuously": "false"}))
+    for tag, extra in interfaces:
         el = ET.SubElement(root, tag, {**common, **extra})
-        files = ET.SubElement(el, "SourceFiles")
-        for f in C_SOURCES:
-            ET.SubElement(files, "File", {"name": f})
+        if not v3:  # FMI 3.0 lists sources in sources/buildDescription.xml instead
+            files = ET.SubElement(el, "SourceFiles")
+            for f in c_sources(2):
+                ET.SubElement(files, "File", {"name": f})
     units = ET.SubElement(root, "UnitDefinitions")
     for name in sorted({v.unit for v in V.VARIABLES if v.unit}):
         u = ET.SubElement(units, "Unit", {"name": name})
         ET.SubElement(u, "BaseUnit", {k: str(e) for k, e in V.UNITS[name].items()})
     cats = ET.SubElement(root, "LogCategories")
-    for name, text in (("logStatusError", "Calls that return fmi2Error, with the variable and value at fault"),
-                       ("logStatusDiscard", "fmi2DoStep returning fmi2Discard when the state stops being finite"),
+    for name, text in (("logStatusError", "Calls that return an error, with the variable and value at fault"),
+                       ("logStatusDiscard", "DoStep returning Discard when the state stops being finite"),
                        ("logCalls", "Every FMI function call (verbose)")):
         ET.SubElement(cats, "Category", {"name": name, "description": text})
     ET.SubElement(root, "DefaultExperiment", {"startTime": "0.0", "stopTime": "1.0",
@@ -139,7 +160,6 @@ def generate_model_description(guid: str) -> str:
         attrs["variability"] = {V.PARAMETER: "fixed", V.TUNABLE: "tunable"}.get(v.kind, "continuous")
         if v.kind in (V.STATE, V.PARAMETER, V.TUNABLE):
             attrs["initial"] = "exact"
-        sv = ET.SubElement(mv, "ScalarVariable", attrs)
         t = {}
         if v.kind in (V.STATE, V.INPUT, V.PARAMETER, V.TUNABLE):
             t["start"] = str(int(v.start)) if v.integer else repr(float(v.start))
@@ -148,25 +168,40 @@ def generate_model_description(guid: str) -> str:
         if v.nominal is not None:
             t["nominal"] = repr(float(v.nominal))
         if v.derivative_of:
-            t["derivative"] = str(index[v.derivative_of])
+            t["derivative"] = ref[v.derivative_of]
         for bound in ("min", "max"):
             if getattr(v, bound) is not None:
                 t[bound] = str(int(getattr(v, bound)))
-        ET.SubElement(sv, "Integer" if v.integer else "Real", t)
+        if v3:  # one element per variable, typed by its tag
+            ET.SubElement(mv, "Int32" if v.integer else "Float64", {**attrs, **t})
+        else:
+            ET.SubElement(ET.SubElement(mv, "ScalarVariable", attrs), "Integer" if v.integer else "Real", t)
     ms = ET.SubElement(root, "ModelStructure")
 
-    def unknowns(tag: str, selected, with_deps: bool) -> None:
-        el = ET.SubElement(ms, tag)
+    def unknowns(tag2: str, tag3: str, selected, with_deps: bool) -> None:
+        parent = ms if v3 else ET.SubElement(ms, tag2)
         for v in selected:
-            attrs = {"index": str(index[v.name])}
+            attrs = {("valueReference" if v3 else "index"): ref[v.name]}
             if with_deps and v.depends_on is not None:
-                attrs["dependencies"] = " ".join(str(index[d]) for d in v.depends_on)
-            ET.SubElement(el, "Unknown", attrs)
+                attrs["dependencies"] = " ".join(ref[d] for d in v.depends_on)
+            ET.SubElement(parent, tag3 if v3 else "Unknown", attrs)
 
-    unknowns("Outputs", [v for v in V.VARIABLES if v.kind in (V.STATE, V.OUTPUT)], True)
-    unknowns("Derivatives", [v for v in V.VARIABLES if v.kind == V.DERIVATIVE], True)
+    unknowns("Outputs", "Output", [v for v in V.VARIABLES if v.kind in (V.STATE, V.OUTPUT)], True)
+    unknowns("Derivatives", "ContinuousStateDerivative", [v for v in V.VARIABLES if v.kind == V.DERIVATIVE], True)
     # Initial unknowns also depend on parameters, so they keep FMI's default: all knowns.
-    unknowns("InitialUnknowns", [v for v in V.VARIABLES if v.kind in (V.OUTPUT, V.DERIVATIVE)], False)
+    unknowns("InitialUnknowns", "InitialUnknown", [v for v in V.VARIABLES if v.kind in (V.OUTPUT, V.DERIVATIVE)],
+             False)
+    ET.indent(root)
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def generate_build_description() -> str:
+    """sources/buildDescription.xml of the FMI 3.0 FMU: how another tool compiles sources/."""
+    root = ET.Element("fmiBuildDescription", {"fmiVersion": "3.0"})
+    config = ET.SubElement(root, "BuildConfiguration", {"modelIdentifier": V.MODEL_NAME})
+    fileset = ET.SubElement(config, "SourceFileSet", {"language": "C99"})
+    for f in c_sources(3):
+        ET.SubElement(fileset, "SourceFile", {"name": f})
     ET.indent(root)
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
@@ -188,10 +223,11 @@ def fmi_header_dir() -> Path:
     return path
 
 
-def binary_dir() -> tuple[str, str]:
-    """FMI 2.0 platform folder and shared-library suffix of this machine, as fmpy names them."""
+def binary_dir(fmi_version: int = 2) -> tuple[str, str]:
+    """Platform folder (FMI 2.0 'linux64', FMI 3.0 'x86_64-linux') and shared-library suffix
+    of this machine, as fmpy names them."""
     import fmpy
-    return fmpy.platform, fmpy.sharedLibraryExtension
+    return (fmpy.platform if fmi_version == 2 else fmpy.platform_tuple), fmpy.sharedLibraryExtension
 
 
 def _write_zip(path: Path, files: dict[str, bytes]) -> None:
@@ -206,21 +242,23 @@ def _write_zip(path: Path, files: dict[str, bytes]) -> None:
     os.replace(tmp, path)
 
 
-def build_fmu(out_dir: str | os.PathLike, *, cc: list[str] | None = None) -> Path:
-    """Compile the plant FMU into ``out_dir/ContinuumRobot.fmu`` and return its path."""
+def build_fmu(out_dir: str | os.PathLike, *, fmi_version: int = 2, cc: list[str] | None = None) -> Path:
+    """Compile the plant FMU (FMI 2.0 or 3.0) into ``out_dir/ContinuumRobot.fmu``; return its path."""
+    if fmi_version not in FMI_VERSIONS:
+        raise ValueError(f"--fmi-version: {fmi_version!r} is not one of {', '.join(map(str, FMI_VERSIONS))}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cc = cc or find_compiler()
-    checksum = source_checksum()
-    guid = model_guid(checksum)
-    header, xml = generate_header(guid), generate_model_description(guid)
-    platform, suffix = binary_dir()
+    guid = model_guid(source_checksum())
+    header, xml = generate_header(guid), generate_model_description(guid, fmi_version)
+    platform, suffix = binary_dir(fmi_version)
+    sources = c_sources(fmi_version)
     with tempfile.TemporaryDirectory(prefix="crtube-build-") as tmp:
         tmp = Path(tmp)
         (tmp / GENERATED_HEADER).write_text(header)
         lib = tmp / (V.MODEL_NAME + suffix)
         cmd = [*cc, *CFLAGS, f"-I{tmp}", f"-I{C_DIR}", f"-I{fmi_header_dir()}",
-               *[str(C_DIR / f) for f in C_SOURCES], "-o", str(lib), "-lm"]
+               *[str(C_DIR / f) for f in sources], "-o", str(lib), "-lm"]
         try:
             proc = subprocess.run(cmd, capture_output=True, text=True)
         except OSError as exc:
@@ -230,8 +268,10 @@ def build_fmu(out_dir: str | os.PathLike, *, cc: list[str] | None = None) -> Pat
             raise BuildError(f"crtube: compiling the FMU failed ({' '.join(cmd)})")
         files = {"modelDescription.xml": xml.encode(), f"binaries/{platform}/{lib.name}": lib.read_bytes(),
                  f"sources/{GENERATED_HEADER}": header.encode()}
-        for f in C_SOURCES + C_HEADERS:
+        for f in sources + C_HEADERS:
             files[f"sources/{f}"] = (C_DIR / f).read_bytes()
+        if fmi_version == 3:
+            files["sources/buildDescription.xml"] = generate_build_description().encode()
     fmu = out_dir / FMU_NAME
     _write_zip(fmu, files)
     return fmu

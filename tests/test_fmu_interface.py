@@ -495,7 +495,7 @@ def test_build_writes_a_valid_fmu_with_sources(tmp_path):
     path = build.build_fmu(tmp_path)
     assert validate_fmu(str(path)) == []
     names = set(zipfile.ZipFile(path).namelist())
-    assert {f"sources/{f}" for f in build.C_SOURCES + build.C_HEADERS + (build.GENERATED_HEADER,)} <= names
+    assert {f"sources/{f}" for f in build.c_sources(2) + build.C_HEADERS + (build.GENERATED_HEADER,)} <= names
     again = build.build_fmu(tmp_path / "again")
     assert again.read_bytes() == path.read_bytes()  # the same sources and compiler give the same archive
 
