@@ -215,3 +215,14 @@ def test_fmpy_runs_the_system_file(system_file):
     for col in ("theta1", "theta2"):
         got = np.interp(ref.t.to_numpy(), r["time"] + H, r[f"plant.{col}"])  # recorded after each step
         assert np.abs(got - ref[col].to_numpy()).max() < 2e-4
+
+
+def test_the_fmpy_recipe_in_the_docs_runs(tmp_path):
+    import subprocess
+    import sys
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.run([sys.executable, str(root / "docs" / "scripts" / "fmpy_master.py"), str(tmp_path)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    worst = float(proc.stdout.rsplit(":", 1)[1])
+    assert worst <= 1e-9, proc.stdout
