@@ -170,7 +170,8 @@ def test_resume_after_kill_9_of_the_coordinator_equals_an_uninterrupted_run(tmp_
     path = write(tmp_path, RESUMABLE)
     reference = run(load(path), tmp_path / "uninterrupted", workers=1)
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "crtube.cli", "campaign", "run", str(path), "--out", str(out), "--workers", "1"]
+    crtube = str(Path(sys.executable).parent / "crtube")  # the installed command, as a user runs it
+    cmd = [crtube, "campaign", "run", str(path), "--out", str(out), "--workers", "1"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None and len(list(out.glob("journal/*.json"))) < 3:

@@ -29,7 +29,7 @@ def load(path, name):
 
 def main(out: Path) -> None:
     for cmd in (["fmu", "build", "--out", str(out)], ["fmu", "export-controller", "--out", str(out), "--case", "paper1"]):
-        subprocess.run([sys.executable, "-m", "crtube.cli", *cmd], check=True, capture_output=True)
+        subprocess.run([str(Path(sys.executable).parent / "crtube"), *cmd], check=True, capture_output=True)
     plant, pv = load(out / "ContinuumRobot.fmu", "plant")
     ctl, cv = load(out / "CrtubeController.fmu", "controller")
     plant.setupExperiment(startTime=0.0)
