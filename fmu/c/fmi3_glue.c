@@ -337,11 +337,6 @@ DERIVATIVE_FUNCTION(fmi3GetAdjointDerivative)
 
 /* ---- clocks and configuration: this model has neither ----------------------------------- */
 
-#define NO_CLOCKS(name, ...)                                   \
-    fmi3Status name(fmi3Instance instance, __VA_ARGS__) {      \
-        ENTER(instance, MODES_ALL, #name);                     \
-        UNSUPPORTED(in, #name, "the model has no clocks");     \
-    }
 #define IGNORE(x) (void)(x)
 
 fmi3Status fmi3EnterConfigurationMode(fmi3Instance instance) {
