@@ -20,17 +20,12 @@ from scipy.integrate import solve_ivp
 from . import engine, law, references
 from .result import Result
 from .scenario import Scenario
-from .simulate import _fast_loop, _instantiate
+from .simulate import _instantiate, fmu_library
 
 
 @functools.cache
 def _rhs():
-    handle, _ = _fast_loop()  # the same library handle keeps the compiled addresses valid
-
-    class _Lib:
-        dll = handle
-
-    fns = engine._fmu_functions(_Lib)
+    fns = engine.fmu_functions(fmu_library())
     set_real, set_x, get_dx, set_time = (fns["fmi2SetReal"], fns["fmi2SetContinuousStates"],
                                          fns["fmi2GetDerivatives"], fns["fmi2SetTime"])
 

@@ -149,9 +149,9 @@ def workspace_views(ws, n):
 _workspace = hot(workspace_views)
 
 
-def _fmu_functions(fmu):
-    """ctypes pointers to the FMU's C functions, with argtypes numba understands."""
-    lib, vp, sz = fmu.dll, ctypes.c_void_p, ctypes.c_size_t
+def fmu_functions(lib: ctypes.CDLL) -> dict:
+    """ctypes pointers to the FMU binary's C functions, with argtypes numba understands."""
+    vp, sz = ctypes.c_void_p, ctypes.c_size_t
     sig = {"fmi2SetReal": [vp, vp, sz, vp], "fmi2GetReal": [vp, vp, sz, vp], "fmi2SetContinuousStates": [vp, vp, sz],
            "fmi2GetDerivatives": [vp, vp, sz], "fmi2DoStep": [vp, ctypes.c_double, ctypes.c_double, ctypes.c_int],
            "fmi2SetTime": [vp, ctypes.c_double]}

@@ -18,16 +18,15 @@ from .scenario import METHODS, Scenario
 
 
 @functools.cache
+def fmu_library() -> ctypes.CDLL:
+    """The process's FMU binary, held open for the life of the process: numba compiles the
+    functions' addresses into the loops, so the library must never be unmapped under them."""
+    return ctypes.CDLL(str(next((loader.unzip_dir() / "binaries").glob("*/ContinuumRobot.*"))))
+
+
+@functools.cache
 def _fast_loop():
-    """The compiled loop for this process's FMU binary. The extra CDLL handle keeps the library
-    mapped for the life of the process, so the addresses compiled into the loop stay valid."""
-    lib_path = loader.unzip_dir() / "binaries"
-    handle = ctypes.CDLL(str(next(lib_path.glob("*/ContinuumRobot.*"))))
-
-    class _Lib:
-        dll = handle
-
-    return handle, engine.make_fast_loop(engine._fmu_functions(_Lib))
+    return engine.make_fast_loop(engine.fmu_functions(fmu_library()))
 
 
 _INSTANCES: dict[str, object] = {}
@@ -103,8 +102,7 @@ def simulate(scenario: Scenario | dict, *, method: str | None = None, duration: 
             prep.window_start, *engine.workspace(prep.neurons, dist.delay))
     me = sc.sim["interface"] == "ModelExchange"
     if method == "fast":
-        _, loop = _fast_loop()
-        code, k_stop = loop(fmu.component, me, *args)
+        code, k_stop = _fast_loop()(fmu.component, me, *args)
     else:
         code, k_stop = _fmpy_loop(fmu, me, *args)
     wall = _time.perf_counter() - started
