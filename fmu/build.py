@@ -39,7 +39,7 @@ def c_sources(fmi_version: int) -> tuple[str, ...]:
 
 GENERATED_HEADER = "crtube_variables.h"
 FMU_NAME = V.MODEL_NAME + ".fmu"
-CFLAGS = ("-std=c99", "-O2", "-fno-math-errno", "-fPIC", "-shared", "-ffp-contract=off", "-fvisibility=hidden",
+CFLAGS = ("-std=c99", "-O3", "-fno-math-errno", "-fPIC", "-shared", "-ffp-contract=off", "-fvisibility=hidden",
           "-Wall", "-Wextra", "-Werror=implicit-function-declaration")
 
 _KIND_C = {V.INDEPENDENT: "KIND_INDEPENDENT", V.STATE: "KIND_STATE", V.DERIVATIVE: "KIND_DERIVATIVE",
