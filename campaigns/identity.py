@@ -73,6 +73,7 @@ def noise_seed(rid: str) -> int:
     return int(rid[:15], 16)
 
 
+@functools.cache
 def versions() -> dict:
     def v(name):
         try:

@@ -64,14 +64,20 @@ def report(out: str | Path, *, metrics=None, overlay=()) -> Report:
     return Report(table, figures)
 
 
+def _pyplot():
+    """matplotlib's pyplot on the file-only Agg backend (a report never opens a window)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
 def _numeric(runs, col):
     return pd.api.types.is_numeric_dtype(runs[col]) and runs[col].nunique() > 1
 
 
 def _plots(folder: Path, runs: pd.DataFrame, axes: list[str], metrics: list[str]) -> list[Path]:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
     numeric = [a for a in axes if _numeric(runs, a)]
     figures = []
     for metric in metrics:
@@ -119,9 +125,7 @@ def _series(out: Path, run_id: str) -> pd.DataFrame:
 
 
 def _overlay(out: Path, runs: pd.DataFrame, chosen) -> Path:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
     fig, axs = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     for prefix in chosen:
         match = runs[runs.run_id.str.startswith(prefix)]
@@ -161,9 +165,7 @@ def _convergence(out: Path, runs: pd.DataFrame, axes: list[str]) -> pd.DataFrame
 
 
 def _convergence_plot(folder: Path, runs: pd.DataFrame) -> Path:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
     s = runs.dropna(subset=["max_dtheta_vs_continuous"]).sort_values("sim.h")
     fig, ax = plt.subplots(figsize=(6, 4.5))
     ax.loglog(s["sim.h"], s["max_dtheta_vs_continuous"], "o-", label="sampled vs continuous")

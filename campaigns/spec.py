@@ -186,8 +186,6 @@ def parse(data: dict, *, source: str = "", path: Path | None = None) -> Campaign
             d["reference"]["_base_dir"] = str(base_dir)
         try:
             scenario = Scenario.from_dict(d, f"run{index}")
-        except CampaignError:
-            raise
         except ValueError as exc:
             where = f" ({', '.join(f'{k}={v!r}' for k, v in axes.items())})" if axes else ""
             raise CampaignError(f"base.{exc}" if not axes else f"{exc} [run {index}{where}]") from None

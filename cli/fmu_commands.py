@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from . import scenario_args
 from .errors import reported_errors
 
 
@@ -60,26 +61,14 @@ def simulate_cmd(stop_time: float, step: float, tau: tuple[float, float], every:
 
 def _scenario(case, law_name, settings):
     from crtube.controller import paper_case
-    sc = paper_case(int(case[-1]))
-    if law_name:
-        settings = (f'controller.law="{law_name}"', *settings)
-    return sc.with_overrides(list(settings)) if settings else sc
-
-
-SCENARIO_OPTIONS = [
-    click.option("--case", type=click.Choice(["paper1", "paper2", "paper3"]), default="paper1", show_default=True,
-                 help="Scenario whose controller, tube and reference the FMU starts from."),
-    click.option("--controller", "law_name", help="Control law (proposed, no_rl, const_mu, no_tube, "
-                                                   "computed_torque_pd, pt_smc)."),
-    click.option("--set", "settings", multiple=True, metavar="KEY=VALUE",
-                 help="Override a field, e.g. controller.Tp=0.5."),
-]
+    return scenario_args.apply(paper_case(int(case[-1])), law_name, settings)
 
 
 def scenario_options(f):
-    for option in reversed(SCENARIO_OPTIONS):
-        f = option(f)
-    return f
+    """--case (default paper1), --controller and --set."""
+    return click.option("--case", type=click.Choice(["paper1", "paper2", "paper3"]), default="paper1",
+                        show_default=True, help="Scenario whose controller, tube and reference the FMU starts from."
+                        )(scenario_args.overrides(f))
 
 
 @fmu.command("export-controller")

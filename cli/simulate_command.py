@@ -9,6 +9,7 @@ from pathlib import Path
 
 import click
 
+from . import scenario_args
 from .errors import reported_errors
 
 EXIT = {"ok": 0, "tube_violated": 0, "diverged": 1, "failed": 1}
@@ -22,9 +23,7 @@ def _json_safe(m: dict) -> dict:
 @click.command("simulate")
 @click.argument("scenario_file", required=False, type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--case", type=click.Choice(["paper1", "paper2", "paper3"]), help="One of the paper's cases.")
-@click.option("--controller", "law_name", help="Control law (proposed, no_rl, const_mu, no_tube, "
-                                                "computed_torque_pd, pt_smc).")
-@click.option("--set", "settings", multiple=True, metavar="KEY=VALUE", help="Override a field, e.g. controller.Tp=0.5.")
+@scenario_args.overrides
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), help="Write the time series (Parquet).")
 @click.option("--metrics", "metrics_out", help="Write the metrics as JSON to this file, or - for stdout.")
 @click.option("--plot", type=click.Path(dir_okay=False, path_type=Path), help="Write the paper-style figure (PNG).")
@@ -50,10 +49,7 @@ def simulate_cmd(scenario_file, case, law_name, settings, out, metrics_out, plot
             sc = Scenario.from_dict(data, scenario_file.stem)
         else:
             sc = paper_case(int(case[-1]))
-        if law_name:
-            settings = (f'controller.law="{law_name}"', *settings)
-        sc = sc.with_overrides(list(settings)) if settings else sc
-        result = simulate(sc, method=method)
+        result = simulate(scenario_args.apply(sc, law_name, settings), method=method)
         if out:
             result.to_parquet(out)
         if plot:

@@ -15,9 +15,8 @@ import math
 import numpy as np
 from numba import njit
 
-from .jit import hot
-
 from . import law, metrics, references
+from .jit import hot
 from .scenario import Scenario
 
 OK, DIVERGED, FAILED = 0, 1, 2

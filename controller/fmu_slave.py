@@ -19,7 +19,6 @@ import numpy as np
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 
 from .controller import Controller
-from .law import MONITOR
 from .references import build as build_reference
 from .scenario import CONTROLLER_DEFAULTS, Scenario
 

@@ -51,11 +51,7 @@ def _instantiate(prep: engine.Prepared):
         fmu.reset()
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()
-    for name, value in prep.plant.items():
-        if name == "mounting":
-            fmu.setInteger([vr[name]], [int(value)])
-        else:
-            fmu.setReal([vr[name]], [float(value)])
+    loader.set_values(fmu, prep.plant)
     fmu.setReal([vr[n] for n in ("theta1", "theta2", "omega1", "omega2")], list(prep.x0))
     if sc.sim["interface"] == "CoSimulation":
         fmu.setReal([vr["max_step"]], [prep.h / prep.substeps])

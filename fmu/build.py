@@ -89,7 +89,7 @@ def generate_header(guid: str) -> str:
         "enum { " + ", ".join(f"{k} = {i}" for i, k in enumerate(_KIND_C.values())) + " };", "",
     ]
     lines += [f"#define VR_{v.c_name} {vrs[v.name]}" for v in V.VARIABLES]
-    lines += ["", f"static const double CRT_REAL_START[CRT_N_REAL] = {{"
+    lines += ["", "static const double CRT_REAL_START[CRT_N_REAL] = {"
               + ", ".join(_c_double(v.start or 0.0) for v in reals) + "};",
               "static const unsigned char CRT_REAL_KIND[CRT_N_REAL] = {"
               + ", ".join(_KIND_C[v.kind] for v in reals) + "};",

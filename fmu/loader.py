@@ -90,3 +90,13 @@ def instantiate(interface: str = "ModelExchange", *, instance_name: str = "plant
               instanceName=instance_name)
     fmu.instantiate(callbacks=callbacks, loggingOn=logging)
     return fmu
+
+
+def set_values(fmu, values: dict) -> None:
+    """Set plant variables by name on an fmpy instance: ``mounting`` is the one Integer."""
+    vr = value_references()
+    for name, value in values.items():
+        if name == "mounting":
+            fmu.setInteger([vr[name]], [int(value)])
+        else:
+            fmu.setReal([vr[name]], [float(value)])

@@ -32,11 +32,7 @@ def simulate_open_loop(stop_time: float = 1.0, *, step: float = 1e-3, tau=(0.0, 
     try:
         fmu.setupExperiment(startTime=0.0)
         fmu.enterInitializationMode()
-        for name, value in start.items():
-            if name == "mounting":
-                fmu.setInteger([vr[name]], [int(value)])
-            else:
-                fmu.setReal([vr[name]], [float(value)])
+        loader.set_values(fmu, start)
         fmu.setReal([vr["tau1"], vr["tau2"]], [float(tau[0]), float(tau[1])])
         fmu.exitInitializationMode()
         n = int(round(stop_time / step))

@@ -11,6 +11,7 @@ from fmpy.fmi1 import printLogMessage
 from fmpy.logging import addLoggerProxy
 
 from crtube.fmu import instantiate, value_references
+from crtube.fmu.loader import set_values
 
 _libc = ctypes.CDLL(None)
 _libc.calloc.restype = ctypes.c_void_p
@@ -80,18 +81,13 @@ def plant(callbacks):
     """Factory of instances taken through fmi2ExitInitializationMode (ME left in continuous-time
     mode); each is freed at teardown."""
     made = []
-    vrs = value_references()
 
     def make(interface: str, start: dict[str, float] | None = None, callbacks: Callbacks | None = None):
         fmu = instantiate(interface, logging=True, callbacks=callbacks.struct if callbacks else None)
         made.append(fmu)
         fmu.setupExperiment(startTime=0.0)
         fmu.enterInitializationMode()
-        for name, value in (start or {}).items():
-            if name == "mounting":
-                fmu.setInteger([vrs[name]], [int(value)])
-            else:
-                fmu.setReal([vrs[name]], [value])
+        set_values(fmu, start or {})
         fmu.exitInitializationMode()
         if interface == "ModelExchange":
             fmu.enterContinuousTimeMode()

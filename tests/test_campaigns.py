@@ -18,7 +18,7 @@ from click.testing import CliRunner
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from crtube.campaigns import CampaignError, executor, identity, load, parse, plan, run
+from crtube.campaigns import executor, identity, load, parse, plan, run
 from crtube.campaigns.store import TIMING_COLUMNS
 from crtube.campaigns.task import Task
 from crtube.cli.main import cli

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from crtube.controller import Result, Scenario, law, nominal, paper_case, simulate
+from crtube.controller import Result, law, nominal, paper_case, simulate
 
 
 @pytest.fixture(scope="module")
