@@ -1,12 +1,16 @@
 """The one table of the plant FMU's variables.
 
-Both the C side (``crtube_variables.h``: value references, start values, kinds, names) and
-``modelDescription.xml`` are generated from this table at build time, so value references
-cannot drift between them.
+Both the C side (``crtube_variables.h``: value references, start values, kinds, names, the
+parameters' bounds) and ``modelDescription.xml`` are generated from this table at build time,
+so value references cannot drift between them. Python code that checks plant parameters or
+needs their defaults takes them from here too (``check_parameter``, ``parameter_defaults``),
+so the FMU and its Python callers accept exactly the same values.
 """
 
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import dataclass
 
 MODEL_NAME = "ContinuumRobot"
@@ -46,10 +50,37 @@ class Variable:
     integer: bool = False
     min: float | None = None
     max: float | None = None
+    # FMI's min and max are inclusive; an exclusive bound (l1 > 0) is checked but not declared.
+    min_exclusive: bool = False
+    max_exclusive: bool = False
 
     @property
     def c_name(self) -> str:
         return self.name.replace("der(", "der_").replace(")", "")
+
+    @property
+    def bounds_problem(self) -> str:
+        """What a value outside the bounds is told, e.g. "must be > 0"; the C checks print the same."""
+        parts = []
+        if self.min is not None:
+            parts.append(f"{'>' if self.min_exclusive else '>='} {self.min:.16g}")
+        if self.max is not None:
+            parts.append(f"{'<' if self.max_exclusive else '<='} {self.max:.16g}")
+        if self.integer and len(parts) == 2 and not (self.min_exclusive or self.max_exclusive):
+            return f"must be a whole number from {self.min:.16g} to {self.max:.16g}"
+        return ("must be a whole number " if self.integer else "must be ") + " and ".join(parts)
+
+    def inside(self, x: float) -> bool:
+        """Whether a finite value satisfies the bounds (and is whole, for an integer)."""
+        if self.integer and x != int(x):
+            return False
+        if self.min is not None and not (x > self.min if self.min_exclusive else x >= self.min):
+            return False
+        return self.max is None or (x < self.max if self.max_exclusive else x <= self.max)
+
+
+POSITIVE = {"min": 0.0, "min_exclusive": True}
+NON_NEGATIVE = {"min": 0.0}
 
 
 STATES = ("theta1", "theta2", "omega1", "omega2")
@@ -80,20 +111,21 @@ VARIABLES: tuple[Variable, ...] = (
     Variable("E_kin", OUTPUT, "J", "Kinetic energy", depends_on=STATES),
     Variable("E_pot", OUTPUT, "J", "Gravity plus elastic energy, 0 at theta = 0",
              depends_on=("theta1", "theta2")),
-    Variable("l1", PARAMETER, "m", "Length of section 1", 0.3),
-    Variable("l2", PARAMETER, "m", "Length of section 2", 0.3),
-    Variable("m1", PARAMETER, "kg", "Tip (disk) mass of section 1", 0.01),
-    Variable("m2", PARAMETER, "kg", "Tip (disk) mass of section 2", 0.01),
-    Variable("E", PARAMETER, "Pa", "Young's modulus of the backbone", 2.1e11),
+    Variable("l1", PARAMETER, "m", "Length of section 1", 0.3, **POSITIVE),
+    Variable("l2", PARAMETER, "m", "Length of section 2", 0.3, **POSITIVE),
+    Variable("m1", PARAMETER, "kg", "Tip (disk) mass of section 1", 0.01, **POSITIVE),
+    Variable("m2", PARAMETER, "kg", "Tip (disk) mass of section 2", 0.01, **POSITIVE),
+    Variable("E", PARAMETER, "Pa", "Young's modulus of the backbone", 2.1e11, **POSITIVE),
     Variable("I", PARAMETER, "m4", "Second moment of area of the backbone (paper's Table 1 'I_b')",
-             3.97e-12),
-    Variable("J1", PARAMETER, "kg.m2", "Rotary inertia of end disk 1 about the bending axis", 0.0),
-    Variable("J2", PARAMETER, "kg.m2", "Rotary inertia of end disk 2 about the bending axis", 0.0),
+             3.97e-12, **POSITIVE),
+    Variable("J1", PARAMETER, "kg.m2", "Rotary inertia of end disk 1 about the bending axis", 0.0, **NON_NEGATIVE),
+    Variable("J2", PARAMETER, "kg.m2", "Rotary inertia of end disk 2 about the bending axis", 0.0, **NON_NEGATIVE),
     Variable("g", PARAMETER, "m/s2", "Gravitational acceleration", 9.81),
-    Variable("b1", PARAMETER, "N.m.s/rad", "Viscous damping of joint 1", 0.0),
-    Variable("b2", PARAMETER, "N.m.s/rad", "Viscous damping of joint 2", 0.0),
+    Variable("b1", PARAMETER, "N.m.s/rad", "Viscous damping of joint 1", 0.0, **NON_NEGATIVE),
+    Variable("b2", PARAMETER, "N.m.s/rad", "Viscous damping of joint 2", 0.0, **NON_NEGATIVE),
     Variable("max_step", TUNABLE, "s",
-             "Co-simulation: largest RK4 sub-step; doStep takes ceil(h/max_step) equal sub-steps", 1e-5),
+             "Co-simulation: largest RK4 sub-step; doStep takes ceil(h/max_step) equal sub-steps", 1e-5,
+             **POSITIVE),
     Variable("mounting", PARAMETER, None, "0 standing (gravity along -z), 1 hanging, 2 horizontal",
              0, integer=True, min=0, max=2),
 )
@@ -112,3 +144,31 @@ def by_name(name: str) -> Variable:
         if v.name == name:
             return v
     raise KeyError(name)
+
+
+# The physical parameters, in the order of RobotParams (robot.h); max_step is the solver's.
+PLANT_PARAMETERS: tuple[Variable, ...] = tuple(
+    by_name(n) for n in ("l1", "l2", "m1", "m2", "E", "I", "J1", "J2", "g", "b1", "b2", "mounting"))
+SOLVER_PARAMETERS: tuple[Variable, ...] = (by_name("max_step"),)
+
+
+def parameter_defaults() -> dict[str, float | int]:
+    """Name -> default of each plant parameter (``int`` for ``mounting``)."""
+    return {v.name: int(v.start) if v.integer else float(v.start) for v in PLANT_PARAMETERS}
+
+
+def check_parameter(name: str, value) -> str | None:
+    """None if ``value`` is acceptable for the plant or solver parameter ``name``, else what is
+    wrong with it ("must be > 0", "is not finite", ...), for the caller to prefix with name and value.
+
+    These are the checks of fmi2ExitInitializationMode (instance.c), from the same bounds.
+    """
+    v = next((p for p in PLANT_PARAMETERS + SOLVER_PARAMETERS if p.name == name), None)
+    if v is None:
+        raise KeyError(name)
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        return "is not a number"
+    x = float(value)
+    if not math.isfinite(x):
+        return "is not finite"
+    return None if v.inside(x) else v.bounds_problem

@@ -246,10 +246,9 @@ def _bad_parameter(name, value, *fragments):
 
 for _label, _name, _value, _text in [
         ("l1 = 0", "l1", 0.0, "l1 = 0 must be > 0"), ("m2 = -0.01", "m2", -0.01, "m2 = -0.01 must be > 0"),
-        ("E = 0 (E·I ≤ 0)", "E", 0.0, "E*I = 0 (E = 0, I = 3.97e-12) must be > 0"),
-        ("I = -3.97e-12 (E·I ≤ 0)", "I", -3.97e-12, "E*I = -0.83370000000000"),
+        ("E = 0", "E", 0.0, "E = 0 must be > 0"), ("I = -3.97e-12", "I", -3.97e-12, "I = -3.97e-12 must be > 0"),
         ("J1 = -1e-9", "J1", -1e-9, "J1 = -1e-09 must be >= 0"), ("b2 = -0.1", "b2", -0.1, "b2 = -0.1 must be >= 0"),
-        ("mounting = 3", "mounting", 3, "mounting = 3 is unknown"),
+        ("mounting = 3", "mounting", 3, "mounting = 3 must be a whole number from 0 to 2"),
         ("max_step = 0", "max_step", 0.0, "max_step = 0 must be > 0")]:
     row("fmi2ExitInitializationMode", _label)(_bad_parameter(_name, _value, _text))
 

@@ -134,24 +134,19 @@ static void update_outputs(Core *c) {
     c->s.outputs_valid = 1;
 }
 
-/* The physical checks of docs/fmu.md; values are already known to be finite. */
+/* The bounds of variables.py, generated into CRT_BOUNDS; values are already known to be finite. */
 static Status check_parameters(Core *c, const char *fn) {
-    const double *r = c->s.r;
-    static const int positive[] = {VR_l1, VR_l2, VR_m1, VR_m2, VR_max_step};
-    static const int nonnegative[] = {VR_J1, VR_J2, VR_b1, VR_b2};
-    for (size_t k = 0; k < sizeof positive / sizeof *positive; k++)
-        if (!(r[positive[k]] > 0.0))
-            return core_fail(c, "%s: %s = %.16g must be > 0", fn, CRT_REAL_NAME[positive[k]], r[positive[k]]);
-    for (size_t k = 0; k < sizeof nonnegative / sizeof *nonnegative; k++)
-        if (!(r[nonnegative[k]] >= 0.0))
-            return core_fail(c, "%s: %s = %.16g must be >= 0", fn, CRT_REAL_NAME[nonnegative[k]],
-                             r[nonnegative[k]]);
-    if (!(r[VR_E] * r[VR_I] > 0.0))
-        return core_fail(c, "%s: E*I = %.16g (E = %.16g, I = %.16g) must be > 0", fn, r[VR_E] * r[VR_I],
-                         r[VR_E], r[VR_I]);
-    int mounting = c->s.i[VR_mounting - CRT_INTEGER_VR0];
-    if (mounting < 0 || mounting > 2)
-        return core_fail(c, "%s: mounting = %d is unknown (0 standing, 1 hanging, 2 horizontal)", fn, mounting);
+    for (size_t k = 0; k < CRT_N_BOUNDED; k++) {
+        const CrtBound *b = &CRT_BOUNDS[k];
+        int integer = b->vr >= CRT_INTEGER_VR0;
+        double x = integer ? c->s.i[b->vr - CRT_INTEGER_VR0] : c->s.r[b->vr];
+        if ((b->min_exclusive ? x > b->min : x >= b->min) && (b->max_exclusive ? x < b->max : x <= b->max))
+            continue;
+        if (integer)
+            return core_fail(c, "%s: %s = %d %s", fn, CRT_INTEGER_NAME[b->vr - CRT_INTEGER_VR0],
+                             c->s.i[b->vr - CRT_INTEGER_VR0], b->problem);
+        return core_fail(c, "%s: %s = %.16g %s", fn, CRT_REAL_NAME[b->vr], x, b->problem);
+    }
     return ST_OK;
 }
 
@@ -205,6 +200,7 @@ Status core_get_reals(Core *c, const unsigned vr[], size_t n, double values[], c
 }
 
 Status core_set_reals(Core *c, const unsigned vr[], size_t n, const double values[], const char *fn) {
+    int tunable = 0;
     /* Validate the whole call first: a rejected call changes nothing. */
     for (size_t k = 0; k < n; k++) {
         if (check_vr(c, vr[k], 0, CRT_N_REAL, fn) != ST_OK) return ST_ERROR;
@@ -213,12 +209,14 @@ Status core_set_reals(Core *c, const unsigned vr[], size_t n, const double value
             return core_fail(c, "%s: %s cannot be set in this mode (value %.16g left unset)", fn, name, values[k]);
         if (!isfinite(values[k]))
             return core_fail(c, "%s: %s = %g is not finite; value left unchanged", fn, name, values[k]);
+        tunable |= CRT_REAL_KIND[vr[k]] == KIND_TUNABLE;
     }
     double saved[CRT_N_REAL];
     memcpy(saved, c->s.r, sizeof saved);
     for (size_t k = 0; k < n; k++) c->s.r[vr[k]] = values[k];
-    if (c->s.mode & (MODE_EVENT | MODE_STEP_COMPLETE) && check_parameters(c, fn) != ST_OK) {
-        memcpy(c->s.r, saved, sizeof saved); /* a tunable parameter set to a non-physical value */
+    /* After initialization only a tunable parameter can leave the bounds: the others are fixed. */
+    if (tunable && c->s.mode & (MODE_EVENT | MODE_STEP_COMPLETE) && check_parameters(c, fn) != ST_OK) {
+        memcpy(c->s.r, saved, sizeof saved);
         return ST_ERROR;
     }
     invalidate(c);
