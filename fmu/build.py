@@ -28,9 +28,9 @@ except ImportError:
 
 HERE = Path(__file__).resolve().parent
 C_DIR = HERE / "c"
-C_COMMON = ("robot.c", "instance.c")
+C_COMMON = ("robot.c", "fmu_core.c", "instance.c")
 C_GLUE = {2: "fmi2_glue.c", 3: "fmi3_glue.c"}
-C_HEADERS = ("robot.h", "instance.h")
+C_HEADERS = ("robot.h", "fmu_core.h", "instance.h")
 FMI_VERSIONS = tuple(C_GLUE)
 
 

@@ -6,6 +6,7 @@ import ctypes
 import math
 import re
 import shutil
+import struct
 import subprocess
 import sys
 import zipfile
@@ -416,6 +417,23 @@ def _(ctx):
     size = len(fmu.serializeFMUstate(state := fmu.getFMUstate()))
     fmu.freeFMUstate(state)
     expect(lambda: fmu.deSerializeFMUstate(bytes(size)), FMI2_ERROR, ctx.callbacks, "not a serialized state")
+
+
+@row("fmi2DeSerializeFMUstate", "a state of this FMU with a field out of range")
+def _(ctx):
+    fmu = ctx.plant("CoSimulation", {"theta1": 0.123456789, "l1": 0.31}, callbacks=ctx.callbacks)
+    state = fmu.getFMUstate()
+    blob = fmu.serializeFMUstate(state)
+    mode_zero = blob[:4] + bytes(4) + blob[8:]  # docs/fmu.md: the mode is the header's second uint32
+    expect(lambda: fmu.deSerializeFMUstate(mode_zero, state), FMI2_ERROR, ctx.callbacks,
+           "serialized state refused: mode = 0x0 is not one mode of a CoSimulation instance")
+    for value, bad, text in ((0.123456789, math.nan, "theta1 = nan is not finite"),
+                             (0.31, 0.0, "l1 = 0 must be > 0")):
+        assert blob.count(struct.pack("=d", value)) == 1
+        mutated = blob.replace(struct.pack("=d", value), struct.pack("=d", bad))
+        expect(lambda m=mutated: fmu.deSerializeFMUstate(m, state), FMI2_ERROR, ctx.callbacks, text)
+    assert fmu.serializeFMUstate(state) == blob  # the state object given to be reused is untouched
+    fmu.freeFMUstate(state)
 
 
 class _Context:

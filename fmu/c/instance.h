@@ -1,89 +1,37 @@
-/* The plant instance, independent of the FMI version: values, mode machine, parameter and
- * input checks, derivatives, outputs, the co-simulation step and FMU-state snapshots.
+/* What a model offers the FMI glue (fmi2_glue.c, fmi3_glue.c) beside its FmuModel; the plant
+ * implements it in instance.c. The behaviour on bad input that docs/fmu.md tabulates lives
+ * there, once for both FMI versions.
  *
- * fmi2_glue.c and fmi3_glue.c adapt it to their API (types, callbacks, function names); the
- * behaviour on bad input that docs/fmu.md tabulates lives here, once. Status values equal both
- * fmi2Status and fmi3Status (OK 0, Warning 1, Discard 2, Error 3).
+ * Each function takes the instance's FmuCore, whose mode fmu_enter has checked against the
+ * call, and the API function's name for messages.
  */
 #ifndef CRTUBE_INSTANCE_H
 #define CRTUBE_INSTANCE_H
 
 #include <stddef.h>
 
-#include "crtube_variables.h"
+#include "fmu_core.h"
 
-typedef enum { ST_OK = 0, ST_WARNING = 1, ST_DISCARD = 2, ST_ERROR = 3 } Status;
+extern const FmuModel MODEL;
 
-typedef enum {
-    MODE_INSTANTIATED = 1 << 0,
-    MODE_INIT = 1 << 1,
-    MODE_EVENT = 1 << 2,
-    MODE_CONTINUOUS = 1 << 3,
-    MODE_STEP_COMPLETE = 1 << 4,
-    MODE_STEP_FAILED = 1 << 5,
-    MODE_TERMINATED = 1 << 6,
-} Mode;
+Status model_start(FmuCore *c, double start_time, int stop_defined, double stop_time, const char *fn);
+/* The parameter checks before leaving initialization mode; the caller changes the mode. */
+Status model_exit_initialization(FmuCore *c, const char *fn);
 
-#define MODES_ALL 0x7f
-#define MODES_AFTER_INIT (MODE_EVENT | MODE_CONTINUOUS | MODE_STEP_COMPLETE | MODE_STEP_FAILED | MODE_TERMINATED)
-#define MODES_READABLE (MODE_INIT | MODES_AFTER_INIT)
+Status model_get_reals(FmuCore *c, const unsigned vr[], size_t n, double values[], const char *fn);
+Status model_set_reals(FmuCore *c, const unsigned vr[], size_t n, const double values[], const char *fn);
+Status model_get_integers(FmuCore *c, const unsigned vr[], size_t n, int values[], const char *fn);
+Status model_set_integers(FmuCore *c, const unsigned vr[], size_t n, const int values[], const char *fn);
 
-/* Log categories, in the order of <LogCategories> in modelDescription.xml. */
-enum { CAT_ERROR = 1 << 0, CAT_DISCARD = 1 << 1, CAT_CALLS = 1 << 2 };
-#define CATS_STATUS (CAT_ERROR | CAT_DISCARD)
-#define CATS_ALL (CAT_ERROR | CAT_DISCARD | CAT_CALLS)
+double model_time(const FmuCore *c);
+Status model_set_time(FmuCore *c, double t, const char *fn);
+Status model_set_states(FmuCore *c, const double x[], size_t nx, const char *fn);
+Status model_get_states(FmuCore *c, double x[], size_t nx, const char *fn);
+Status model_get_derivatives(FmuCore *c, double dx[], size_t nx, const char *fn);
+Status model_get_nominals(FmuCore *c, double x[], size_t nx, const char *fn);
 
-/* Everything an FMU state snapshot restores: plain data, no pointers. */
-typedef struct {
-    unsigned magic, size;
-    double r[CRT_N_REAL];
-    int i[CRT_N_INTEGER];
-    double last_successful_time;
-    int mode;
-    int derivatives_valid, outputs_valid; /* cached der(...) and outputs are current */
-} Snapshot;
-
-typedef struct Core Core;
-
-/* The adapter's way of delivering one formatted message to the importer. */
-typedef void (*CoreLogger)(Core *c, Status status, const char *category, const char *message);
-
-struct Core {
-    Snapshot s;
-    int model_exchange;
-    unsigned log_mask;
-    CoreLogger logger;
-};
-
-void core_init(Core *c, int model_exchange, unsigned log_mask, CoreLogger logger);
-void core_reset(Core *c);
-
-void core_log(Core *c, Status status, unsigned category, const char *fmt, ...);
-Status core_fail(Core *c, const char *fmt, ...); /* logs in logStatusError, returns ST_ERROR */
-Status core_enter(Core *c, int allowed_modes, const char *fn);
-Status core_set_debug_logging(Core *c, int on, size_t n, const char *const categories[], const char *fn);
-
-Status core_start(Core *c, double start_time, int stop_defined, double stop_time, const char *fn);
-Status core_exit_initialization(Core *c, const char *fn); /* to event mode (ME) or step mode (CS) */
-
-Status core_get_reals(Core *c, const unsigned vr[], size_t n, double values[], const char *fn);
-Status core_set_reals(Core *c, const unsigned vr[], size_t n, const double values[], const char *fn);
-Status core_get_integers(Core *c, const unsigned vr[], size_t n, int values[], const char *fn);
-Status core_set_integers(Core *c, const unsigned vr[], size_t n, const int values[], const char *fn);
-Status core_none_of_type(Core *c, size_t n, const char *fn);
-
-Status core_set_time(Core *c, double t, const char *fn);
-Status core_set_states(Core *c, const double x[], size_t nx, const char *fn);
-Status core_get_states(Core *c, double x[], size_t nx, const char *fn);
-Status core_get_derivatives(Core *c, double dx[], size_t nx, const char *fn);
-Status core_get_nominals(Core *c, double x[], size_t nx, const char *fn);
-
-/* fmi*DoStep: n = ceil(h/max_step) RK4 sub-steps with inputs held; ST_DISCARD keeps the last
- * finite state at *last_successful_time. */
-Status core_do_step(Core *c, double t, double h, double *last_successful_time, const char *fn);
-
-void core_save(const Core *c, Snapshot *s);
-Status core_restore(Core *c, const Snapshot *s, const char *fn);
-Status core_check_serialized(Core *c, const void *bytes, size_t size, const char *fn);
+/* fmi*DoStep from the FMU's time t over h; sets c->last_successful_time, and on ST_DISCARD
+ * the mode to step-failed. */
+Status model_do_step(FmuCore *c, double t, double h, const char *fn);
 
 #endif
