@@ -39,7 +39,10 @@ def c_sources(fmi_version: int) -> tuple[str, ...]:
 
 GENERATED_HEADER = "crtube_variables.h"
 FMU_NAME = V.MODEL_NAME + ".fmu"
-CFLAGS = ("-std=c99", "-O3", "-fno-math-errno", "-fPIC", "-shared", "-ffp-contract=off", "-fvisibility=hidden",
+# No fused multiply-add, so results do not depend on the compiler: also in buildDescription.xml for
+# importers that compile sources/, as clang's -ffp-contract=fast overrides the sources' pragma.
+FP_FLAGS = "-ffp-contract=off"
+CFLAGS = ("-std=c99", "-O3", "-fno-math-errno", "-fPIC", "-shared", FP_FLAGS, "-fvisibility=hidden",
           "-Wall", "-Wextra", "-Werror=implicit-function-declaration")
 
 _KIND_C = {V.INDEPENDENT: "KIND_INDEPENDENT", V.STATE: "KIND_STATE", V.DERIVATIVE: "KIND_DERIVATIVE",
@@ -62,7 +65,8 @@ def source_checksum() -> str:
 
 def model_guid(checksum: str | None = None) -> str:
     """The FMU's GUID, derived from the source checksum: it changes exactly when the sources do."""
-    return "{%s}" % uuid.uuid5(uuid.NAMESPACE_URL, "crtube:ContinuumRobot:" + (checksum or source_checksum()))
+    name = "crtube:ContinuumRobot:" + (checksum or source_checksum())
+    return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, name)) + "}"
 
 
 def _version() -> str:
@@ -210,12 +214,14 @@ def generate_model_description(guid: str, fmi_version: int = 2) -> str:
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
 
-def generate_build_description() -> str:
-    """sources/buildDescription.xml of the FMI 3.0 FMU: how another tool compiles sources/."""
+def generate_build_description(fmi_version: int = 3) -> str:
+    """sources/buildDescription.xml: how another tool compiles sources/. Its schema is FMI 3.0's;
+    an FMI 2.0 FMU may ship it beside <SourceFiles>, over which it then takes precedence. It is
+    the one place for a compiler option (-ffp-contract=off, in GCC's and Clang's spelling)."""
     root = ET.Element("fmiBuildDescription", {"fmiVersion": "3.0"})
     config = ET.SubElement(root, "BuildConfiguration", {"modelIdentifier": V.MODEL_NAME})
-    fileset = ET.SubElement(config, "SourceFileSet", {"language": "C99"})
-    for f in c_sources(3):
+    fileset = ET.SubElement(config, "SourceFileSet", {"language": "C99", "compilerOptions": FP_FLAGS})
+    for f in c_sources(fmi_version):
         ET.SubElement(fileset, "SourceFile", {"name": f})
     ET.indent(root)
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
@@ -285,8 +291,7 @@ def build_fmu(out_dir: str | os.PathLike, *, fmi_version: int = 2, cc: list[str]
                  f"sources/{GENERATED_HEADER}": header.encode()}
         for f in sources + C_HEADERS:
             files[f"sources/{f}"] = (C_DIR / f).read_bytes()
-        if fmi_version == 3:
-            files["sources/buildDescription.xml"] = generate_build_description().encode()
+        files["sources/buildDescription.xml"] = generate_build_description(fmi_version).encode()
     fmu = out_dir / FMU_NAME
     _write_zip(fmu, files)
     return fmu

@@ -7,6 +7,8 @@ import re
 import shutil
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +36,9 @@ def test_fmi3_fmu_validates_and_carries_its_build_description(fmu3):
     assert [d.variable.name for d in md.derivatives] == [f"der({s})" for s in STATES]
     config = md.buildConfigurations[0]
     assert config.sourceFileSets[0].sourceFiles == list(build.c_sources(3))
+    with zipfile.ZipFile(fmu3) as zf:
+        fileset = ET.fromstring(zf.read("sources/buildDescription.xml")).find(".//SourceFileSet")
+    assert fileset.get("compilerOptions") == "-ffp-contract=off"  # clang's -ffp-contract=fast beats the pragma
 
 
 def test_every_fmi3_function_is_exported(fmu3, tmp_path):

@@ -9,6 +9,7 @@ import shutil
 import struct
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
@@ -509,10 +510,15 @@ def test_fmpy_rebuilds_a_working_binary_from_the_shipped_sources(tmp_path, vr, m
 
 
 def test_build_writes_a_valid_fmu_with_sources(tmp_path):
+    from fmpy.model_description import read_build_description
     path = build.build_fmu(tmp_path)
     assert validate_fmu(str(path)) == []
     names = set(zipfile.ZipFile(path).namelist())
     assert {f"sources/{f}" for f in build.c_sources(2) + build.C_HEADERS + (build.GENERATED_HEADER,)} <= names
+    config, = read_build_description(str(path))  # validated against FMI 3.0's schema
+    assert config.sourceFileSets[0].sourceFiles == list(build.c_sources(2))
+    fileset = ET.fromstring(zipfile.ZipFile(path).read("sources/buildDescription.xml")).find(".//SourceFileSet")
+    assert fileset.get("compilerOptions") == "-ffp-contract=off"
     again = build.build_fmu(tmp_path / "again")
     assert again.read_bytes() == path.read_bytes()  # the same sources and compiler give the same archive
 
