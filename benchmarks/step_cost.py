@@ -29,7 +29,7 @@ def main():
     simulate(sc, duration=0.01)  # compile the fast loop
     simulate(sc, method="fmpy", duration=0.001)
     wall_fast, us_fast, r = per_step(sc, "fast", sc.sim["duration"])
-    wall_ref, us_ref, _ = per_step(sc, "fmpy", args.fmpy_duration)
+    _, us_ref, _ = per_step(sc, "fmpy", args.fmpy_duration)
     print(f"fast path : {us_fast:8.3f} us/step, {wall_fast:.3f} s for the 10 s case 1 ({r.status})")
     print(f"fmpy path : {us_ref:8.3f} us/step (over {args.fmpy_duration} s)")
     print(f"ratio     : {us_ref / us_fast:8.1f}x")

@@ -1,11 +1,12 @@
-"""Executors: where runs go. Each yields outcomes (dicts of task.run_task) as they finish.
+"""The local executor (the default): a supervised pool of worker processes, yielding outcomes
+(dicts of task.run_task) as they finish.
 
-``local`` (the default) is a supervised pool of worker processes. Each worker is one process
-that keeps its FMU instance and compiled loop between runs. A worker that dies costs only the
-run it had: that run is given to a fresh worker, and a run that kills two workers is recorded
-as failed. A run over the per-run timeout has its worker stopped and is recorded as
-``timeout``. ``dask`` sends runs to a Dask cluster (``crtube[dask]``). Either way the
-coordinating process is the only writer.
+Each worker is one process that keeps its FMU instance and compiled loop between runs. A worker
+that dies costs only the run it had: that run is given to a fresh worker, and a run that kills
+two workers is recorded as failed. A run's time budget (``Task.timeout``) is enforced inside its
+loop, which stops with status ``timeout``; a worker that does not answer within twice the budget
+plus HUNG_GRACE (a run stuck outside the loop) is stopped, and the run recorded as ``timeout``. The coordinating process is the only writer (dask_executor.py sends
+runs to a Dask cluster instead).
 """
 
 from __future__ import annotations
@@ -16,9 +17,12 @@ import os
 import time
 from multiprocessing.connection import wait
 
+from crtube.controller.status import Status
+
 from . import task as T
 
 KILLS_BEFORE_FAILED = 2
+HUNG_GRACE = 60.0  # [s] beyond twice a run's budget: start-up, compilation, encoding
 STARTUP_FAILURES = 3  # workers that die before reporting ready: the installation is broken
 
 
@@ -53,7 +57,7 @@ class _Worker:
         self.conn.close()
 
 
-def run_local(tasks, *, workers: int | None = None, timeout: float | None = None, expected=None, on_start=None):
+def run_local(tasks, *, workers: int | None = None, expected=None, on_start=None):
     """Yield outcomes of ``tasks`` run on ``workers`` processes (default: all cores).
 
     ``expected`` = (fmu_checksum, code_checksum): a worker reporting others is refused.
@@ -77,7 +81,8 @@ def run_local(tasks, *, workers: int | None = None, timeout: float | None = None
                 w = waiting[ready]
                 if w not in pool:
                     continue  # replaced earlier in this round
-                if ready is w.conn:
+                conn = w.conn
+                if ready is conn:
                     try:
                         msg = w.conn.recv()
                     except (EOFError, OSError):
@@ -103,18 +108,19 @@ def run_local(tasks, *, workers: int | None = None, timeout: float | None = None
                     if dead is not None:
                         kills[dead.run_id] += 1
                         if kills[dead.run_id] >= KILLS_BEFORE_FAILED:
-                            yield T.failed(dead, "failed", f"killed a worker {kills[dead.run_id]} times "
+                            yield T.failed(dead, Status.failed, f"killed a worker {kills[dead.run_id]} times "
                                                            f"(last exit code {code})")
                         else:
                             pending.appendleft(dead)  # costs nothing but this run's retry
-            if timeout:
-                now = time.monotonic()
-                for i, w in enumerate(pool):
-                    if w.task is not None and now - w.started > timeout:
-                        late = w.task
-                        w.stop()
-                        pool[i] = _Worker(ctx)
-                        yield T.failed(late, "timeout", f"stopped after the per-run timeout of {timeout:g} s")
+            now = time.monotonic()
+            for i, w in enumerate(pool):
+                late = w.task
+                budget = late.timeout if late is not None else None
+                if late is not None and budget is not None and now - w.started > 2 * budget + HUNG_GRACE:
+                    w.stop()
+                    pool[i] = _Worker(ctx)
+                    yield T.failed(late, Status.timeout, f"its worker did not answer within {2 * budget + HUNG_GRACE:g} s "
+                                                         f"(budget {budget:g} s): stopped")
     finally:
         for w in pool:
             try:
@@ -125,33 +131,3 @@ def run_local(tasks, *, workers: int | None = None, timeout: float | None = None
         for w in pool:
             w.proc.join(timeout=2)
             w.stop()
-
-
-def run_dask(tasks, *, scheduler: str | None = None, workers: int | None = None, expected=None):
-    """Yield outcomes from a Dask cluster: ``scheduler`` (tcp://HOST:PORT) or a LocalCluster."""
-    try:
-        from dask.distributed import Client, LocalCluster, as_completed
-    except ImportError:
-        raise ValueError("--executor dask: dask is not installed (pip install 'crtube[dask]')") from None
-    cluster = None
-    if scheduler is None:
-        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                               dashboard_address=None)
-    client = Client(scheduler or cluster)
-    try:
-        by_future = {client.submit(T.run_task, t, pure=False, key=f"crtube-{t.run_id}"): t for t in tasks}
-        for fut in as_completed(by_future):
-            t = by_future[fut]
-            try:
-                out = fut.result()
-            except Exception as exc:  # e.g. KilledWorker after dask's own retries
-                yield T.failed(t, "failed", f"{type(exc).__name__}: {exc}")
-                continue
-            if expected and (out["fmu_checksum"], out["code_checksum"]) != tuple(expected):
-                raise RuntimeError("crtube: a Dask worker runs another FMU or crtube build than the coordinator "
-                                   "(checksums differ); refusing its results")
-            yield out
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()

@@ -9,15 +9,17 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import importlib
 import json
 import platform
-import zipfile
 from importlib import metadata
 from pathlib import Path
 
+from crtube.controller import plant
+
 import crtube
-from crtube.fmu import loader
+from crtube.checksum import code_checksum
+
+__all__ = ["code_checksum", "fmu_checksum", "noise_seed", "run_id", "scenario_key", "versions"]
 
 
 def _canonical(obj) -> str:
@@ -28,8 +30,8 @@ def scenario_key(scenario) -> dict:
     """The scenario as it identifies a run: a table reference by its file's SHA-256."""
     d = scenario.to_dict()
     ref = dict(d["reference"])
-    base = ref.pop("_base_dir", None)
     if ref.get("kind") == "table":
+        base = scenario.base_dir
         p = Path(ref["path"]) if base is None else Path(base) / ref["path"]
         ref["path"] = Path(ref["path"]).name
         ref["sha256"] = hashlib.sha256(p.read_bytes()).hexdigest()
@@ -38,30 +40,9 @@ def scenario_key(scenario) -> dict:
     return d
 
 
-@functools.cache
 def fmu_checksum() -> str:
-    """SHA-256 over the FMU's entries (binary, modelDescription, sources), not the zip's bytes."""
-    h = hashlib.sha256()
-    with zipfile.ZipFile(loader.fmu_path()) as zf:
-        for name in sorted(zf.namelist()):
-            h.update(name.encode() + b"\0" + zf.read(name) + b"\0")
-    return h.hexdigest()
-
-
-@functools.cache
-def code_checksum() -> str:
-    """SHA-256 over crtube's installed Python and C sources."""
-    # an editable install maps the subpackages from elsewhere: follow each one
-    dirs = [Path(importlib.import_module(name).__file__).resolve().parent
-            for name in ("crtube", "crtube.fmu", "crtube.controller", "crtube.campaigns", "crtube.cli")]
-    h = hashlib.sha256()
-    seen = set()
-    for d in dirs:
-        for p in sorted(d.rglob("*")):
-            if p.suffix in (".py", ".c", ".h") and p not in seen and "__pycache__" not in p.parts:
-                seen.add(p)
-                h.update(p.relative_to(d).as_posix().encode() + b"\0" + p.read_bytes() + b"\0")
-    return h.hexdigest()
+    """The built-in plant FMU's content checksum."""
+    return plant.builtin_checksum()
 
 
 def run_id(scenario) -> str:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -32,7 +33,7 @@ def _axis_columns(runs: pd.DataFrame, axes: list[str]) -> list[str]:
     """Columns that carry the swept axes (a list axis such as initial.theta is several columns)."""
     cols = []
     for a in axes:
-        cols += [c for c in runs.columns if c == a or c.startswith(a + "[") or c.startswith(a + ".")]
+        cols += [c for c in runs.columns if c == a or c.startswith((a + "[", a + "."))]
     return [c for c in cols if runs[c].nunique(dropna=False) > 1]
 
 
@@ -51,7 +52,7 @@ def report(out: str | Path, *, metrics=None, overlay=()) -> Report:
     if conv is not None:
         runs = runs.merge(conv, on="run_id", how="left")
         metrics = metrics + ["max_dtheta_vs_continuous"]
-    agg = {k: "mean" for k in metrics}
+    agg: dict[str, Any] = {k: "mean" for k in metrics}
     agg["status"] = lambda s: ",".join(sorted(set(s)))
     table = runs.groupby(axes, dropna=False).agg(agg) if axes else runs[metrics + ["status"]]
     (out / "report").mkdir(exist_ok=True)
@@ -97,7 +98,7 @@ def _plots(folder: Path, runs: pd.DataFrame, axes: list[str], metrics: list[str]
             groups = runs.groupby(others, dropna=False) if others else [((), runs)]
             for key, g in list(groups)[:12]:
                 g = g.groupby(x)[metric].mean()
-                label = ", ".join(f"{a}={v}" for a, v in zip(others, key if isinstance(key, tuple) else (key,)))
+                label = ", ".join(f"{a}={v}" for a, v in zip(others, key if isinstance(key, tuple) else (key,), strict=True))
                 ax.plot(g.index, g.to_numpy(), "o-", label=label or metric)
             if runs[x].min() > 0 and runs[x].max() / runs[x].min() > 50:
                 ax.set_xscale("log")

@@ -8,13 +8,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pandas as pd
+from crtube.controller.status import Status
 
-from . import executor, identity, spec
+from . import dask_executor, executor, identity, spec
 from .store import Store, flatten, now
 from .task import Task
 
-COMPLETED = ("ok", "tube_violated")
-NOT_COMPLETED = ("diverged", "failed", "timeout")
 EXECUTORS = ("local", "dask")
 
 
@@ -27,14 +26,15 @@ class Outcome:
     runs: pd.DataFrame
 
     def exit_code(self, strict: bool = False) -> int:
-        bad = sum(self.counts.get(s, 0) for s in NOT_COMPLETED)
+        bad = sum(n for s, n in self.counts.items() if not Status(s).completed)
         if strict:
-            bad += self.counts.get("tube_violated", 0)
+            bad += self.counts.get(Status.tube_violated, 0)
         return 1 if bad else 0
 
 
 def _ids(campaign: spec.Campaign) -> list[str]:
-    ids, first = [], {}
+    ids: list[str] = []
+    first: dict[str, int] = {}
     for run in campaign.runs:
         rid = identity.run_id(run.scenario)
         if rid in first:
@@ -48,7 +48,7 @@ def plan(campaign: spec.Campaign) -> pd.DataFrame:
     """The expanded runs, without running anything: index, run_id and the swept axes."""
     ids = _ids(campaign)
     rows = [{"index": r.index, "run_id": rid, **{k: _show(v) for k, v in r.axes.items()}}
-            for r, rid in zip(campaign.runs, ids)]
+            for r, rid in zip(campaign.runs, ids, strict=True)]
     return pd.DataFrame(rows, columns=["index", "run_id", *campaign.axes])
 
 
@@ -88,24 +88,25 @@ def run(campaign: spec.Campaign, out: str | Path, *, workers: int | None = None,
     store.check_or_create(campaign_id, campaign.source, manifest)
     done = store.finished()
     if retry_failed:
-        again = [rid for rid, row in done.items() if row["status"] in NOT_COMPLETED]
+        again = [rid for rid, row in done.items() if not Status(row["status"]).completed]
         store.forget(again)
         for rid in again:
             del done[rid]
-    by_id = dict(zip(ids, campaign.runs))
-    tasks = [Task(r.index, rid, r.scenario, campaign.record) for rid, r in by_id.items() if rid not in done]
+    by_id = dict(zip(ids, campaign.runs, strict=True))
+    tasks = [Task(r.index, rid, r.scenario, campaign.record, campaign.timeout) for rid, r in by_id.items()
+             if rid not in done]
     expected = (identity.fmu_checksum(), identity.code_checksum())
     if executor_name == "dask":
-        outcomes = executor.run_dask(tasks, scheduler=scheduler, workers=workers, expected=expected)
+        outcomes = dask_executor.run_dask(tasks, scheduler=scheduler, workers=workers, expected=expected)
     else:
-        outcomes = executor.run_local(tasks, workers=workers, timeout=campaign.timeout, expected=expected)
+        outcomes = executor.run_local(tasks, workers=workers, expected=expected)
     started, finished, failed = time.monotonic(), 0, 0
     try:
         for o in outcomes if tasks else ():
             series = o.pop("timeseries", None)
             store.record(_row(by_id[o["run_id"]], o["run_id"], o, campaign), series)
             finished += 1
-            failed += o["status"] in NOT_COMPLETED
+            failed += not Status(o["status"]).completed
             if progress:
                 rate = (time.monotonic() - started) / finished
                 progress(finished, failed, len(tasks), rate * (len(tasks) - finished))

@@ -22,10 +22,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-
 from crtube.controller import Scenario
+from crtube.controller.scenario import set_field
 
-CAMPAIGN_KEYS = {"name": str, "description": str, "timeout": (int, float), "record": bool}
+CAMPAIGN_KEYS: dict[str, type | tuple[type, ...]] = {"name": str, "description": str, "timeout": (int, float), "record": bool}
 TOP_KEYS = {"campaign", "base", "grid", "zip"}
 MAX_RUNS = 1_000_000
 
@@ -105,18 +105,6 @@ def _values(path: str, spec) -> list:
     raise CampaignError(f"{path}: unknown value form {kind!r} (linspace, logspace, range, random, or a list)")
 
 
-def _set(d: dict, path: str, value) -> None:
-    """Set a dotted key path in a scenario dict; every parent must be a table."""
-    *parents, leaf = path.split(".")
-    node = d
-    for i, p in enumerate(parents):
-        child = node.setdefault(p, {})
-        if not isinstance(child, dict):
-            raise CampaignError(f"{path}: {'.'.join(parents[:i + 1])} is not a table")
-        node = child
-    node[leaf] = copy.deepcopy(value)
-
-
 def _axes(section: str, table) -> dict[str, list]:
     if table is None:
         return {}
@@ -175,17 +163,15 @@ def parse(data: dict, *, source: str = "", path: Path | None = None) -> Campaign
     if count > MAX_RUNS:
         raise CampaignError(f"grid: {count} runs is more than {MAX_RUNS}")
     base_dir = path.parent if path else Path.cwd()
-    zip_rows = list(zip(*zipped.values())) if zipped else [()]
+    zip_rows = list(zip(*zipped.values(), strict=True)) if zipped else [()]
     runs = []
     for index, (point, zrow) in enumerate(itertools.product(itertools.product(*grid.values()), zip_rows)):
-        axes = dict(zip(grid, point)) | dict(zip(zipped, zrow))
+        axes = dict(zip(grid, point, strict=True)) | dict(zip(zipped, zrow, strict=True))
         d = copy.deepcopy(base)
-        for key, value in axes.items():
-            _set(d, key, value)
-        if isinstance(d.get("reference"), dict) and d["reference"].get("kind") == "table":
-            d["reference"]["_base_dir"] = str(base_dir)
         try:
-            scenario = Scenario.from_dict(d, f"run{index}")
+            for key, value in axes.items():
+                set_field(d, key, value)
+            scenario = Scenario.from_dict(d, f"run{index}", base_dir=base_dir)
         except ValueError as exc:
             where = f" ({', '.join(f'{k}={v!r}' for k, v in axes.items())})" if axes else ""
             raise CampaignError(f"base.{exc}" if not axes else f"{exc} [run {index}{where}]") from None

@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -50,8 +50,7 @@ def flatten(prefix: str, value, out: dict) -> None:
     (initial.theta[0]), anything else as JSON text."""
     if isinstance(value, dict):
         for k, v in value.items():
-            if k != "_base_dir":
-                flatten(f"{prefix}.{k}" if prefix else k, v, out)
+            flatten(f"{prefix}.{k}" if prefix else k, v, out)
     elif isinstance(value, list) and 0 < len(value) <= 4 and all(
             isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
         for i, v in enumerate(value):
@@ -133,4 +132,4 @@ class Store:
 
 
 def now() -> str:
-    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+    return datetime.now(UTC).isoformat(timespec="seconds")

@@ -9,16 +9,23 @@ import os
 import time
 import traceback
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from crtube.controller.status import Status
 
 from . import identity
+
+if TYPE_CHECKING:
+    from crtube.controller import Scenario
 
 
 @dataclass
 class Task:
     index: int
     run_id: str
-    scenario: object            # crtube.controller.Scenario
+    scenario: Scenario
     record: bool
+    timeout: float | None = None  # the run's wall-time budget [s], from the start of its loop
 
 
 def run_task(task: Task) -> dict:
@@ -28,12 +35,12 @@ def run_task(task: Task) -> dict:
     out = {"run_id": task.run_id, "index": task.index, "pid": os.getpid(), "fmu_checksum": identity.fmu_checksum(),
            "code_checksum": identity.code_checksum()}
     try:
-        result = simulate(task.scenario, noise_seed=identity.noise_seed(task.run_id))
+        result = simulate(task.scenario, noise_seed=identity.noise_seed(task.run_id), timeout=task.timeout)
         out.update(status=result.status, message=result.message, metrics=result.metrics(),
                    timeseries=_parquet_bytes(result) if task.record else None)
-    except Exception as exc:  # a run that raises is recorded, never dropped
+    except Exception as exc:  # noqa: BLE001 -- a run that raises is recorded, never dropped
         last = traceback.extract_tb(exc.__traceback__)[-1]
-        out.update(status="failed", message=f"{type(exc).__name__}: {exc} (at {os.path.basename(last.filename)}:"
+        out.update(status=Status.failed, message=f"{type(exc).__name__}: {exc} (at {os.path.basename(last.filename)}:"
                                            f"{last.lineno})", metrics={}, timeseries=None)
     out["wall_time"] = time.perf_counter() - started
     return out
@@ -48,7 +55,7 @@ def _parquet_bytes(result) -> bytes:
     return buf.getvalue()
 
 
-def failed(task: Task, status: str, message: str) -> dict:
+def failed(task: Task, status: Status, message: str) -> dict:
     """The outcome of a run that never reported back (worker killed, timeout)."""
     return {"run_id": task.run_id, "index": task.index, "pid": None, "fmu_checksum": None, "code_checksum": None,
             "status": status, "message": message, "metrics": {}, "timeseries": None, "wall_time": None}

@@ -54,7 +54,7 @@ def simulate_cmd(stop_time: float, step: float, tau: tuple[float, float], every:
     from crtube.fmu import simulate_open_loop
     with reported_errors():
         df = simulate_open_loop(stop_time, step=step, tau=tau)
-        stride = max(1, int(round(every / step)))
+        stride = max(1, round(every / step))
         click.echo(df.iloc[::stride][["t", "theta1", "theta2", "x_tip", "z_tip"]].to_string(
             index=False, float_format=lambda x: f"{x: .6f}"))
 

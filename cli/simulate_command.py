@@ -12,8 +12,6 @@ import click
 from . import scenario_args
 from .errors import reported_errors
 
-EXIT = {"ok": 0, "tube_violated": 0, "diverged": 1, "failed": 1}
-
 
 def _json_safe(m: dict) -> dict:
     return {k: (None if isinstance(v, float) and not math.isfinite(v) else
@@ -36,19 +34,7 @@ def simulate_cmd(scenario_file, case, law_name, settings, out, metrics_out, plot
     with reported_errors():
         if bool(scenario_file) == bool(case):
             raise ValueError("give either a scenario file or --case")
-        if scenario_file:
-            import tomllib
-            if not scenario_file.is_file():
-                raise ValueError(f"scenario file: {scenario_file} does not exist")
-            try:
-                data = tomllib.loads(scenario_file.read_text())
-            except tomllib.TOMLDecodeError as exc:
-                raise ValueError(f"{scenario_file}: not valid TOML ({exc})") from None
-            if "reference" in data and isinstance(data["reference"], dict):
-                data["reference"]["_base_dir"] = scenario_file.parent
-            sc = Scenario.from_dict(data, scenario_file.stem)
-        else:
-            sc = paper_case(int(case[-1]))
+        sc = Scenario.load(scenario_file) if scenario_file else paper_case(int(case[-1]))
         result = simulate(scenario_args.apply(sc, law_name, settings), method=method)
         if out:
             result.to_parquet(out)
@@ -60,7 +46,4 @@ def simulate_cmd(scenario_file, case, law_name, settings, out, metrics_out, plot
         elif metrics_out:
             Path(metrics_out).write_text(m + "\n")
         click.echo(f"crtube: {result.status}: {result.message}", err=True)
-        code = EXIT[result.status]
-        if strict and result.status == "tube_violated":
-            code = 1
-        sys.exit(code)
+        sys.exit(0 if result.status.completed and not (strict and result.status == "tube_violated") else 1)

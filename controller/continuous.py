@@ -1,60 +1,71 @@
 """The continuous-time reference: the same closed loop as one ODE, integrated by scipy.
 
-The state is (theta, omega, W_c, W_a); the plant's derivatives come from the FMU's
+The state is (theta, omega, law memory); the plant's derivatives come from the FMU's
 ModelExchange interface, the controller is ``law.control`` evaluated in continuous time (no
-hold, no noise, no delay) and the weights follow ``law.weight_rates``. The integration restarts
-at every kink of the law: where mu reaches its cap (Tp - sigma/mu_max), at Tp, at Tc and at the
-reference's corners.
+hold, no noise, no delay) and the memory (the weights) follows ``law.weight_rates``. The
+integration restarts at every kink of the law: where mu reaches its cap (Tp - sigma/mu_max), at
+Tp, at Tc and at the reference's corners. A state that leaves the divergence limit ends the
+integration there (a terminal event).
 """
 
 from __future__ import annotations
 
-import functools
+import itertools
+import math
 import time as _time
 
 import numpy as np
 import pandas as pd
-from numba import njit
 from scipy.integrate import solve_ivp
 
-from . import engine, law, references
+from . import engine, law, plant, references
+from .jit import hot
+from .layouts import Memory, Monitor
 from .result import Result
 from .scenario import Scenario
-from .simulate import _instantiate, fmu_library
+from .status import DIVERGENCE_LIMIT, Stop, classify
 
 
-@functools.cache
-def _rhs():
-    fns = engine.fmu_functions(fmu_library())
-    set_real, set_x, get_dx, set_time = (fns["fmi2SetReal"], fns["fmi2SetContinuousStates"],
-                                         fns["fmi2GetDerivatives"], fns["fmi2SetTime"])
+@hot
+def _law_at(t, y, cp, mp, ref, dist, mem, ws):
+    """The law at state y = (theta, omega, memory) without learning: fills ws.u, ws.d, ws.mon."""
+    for j in range(mem.shape[0]):
+        mem[j] = y[4 + j]
+    references.evaluate_at(ref, t, ws.yr, ws.dyr, ws.ddyr)
+    for j in range(4):
+        ws.meas[j] = y[j]
+    u1, u2 = law.control(cp, mp, 0.0, t, ws.meas[:2], ws.meas[2:], ws.yr, ws.dyr, ws.ddyr, mem, ws.phi, ws.rates,
+                         ws.mon, False)
+    ws.u[0], ws.u[1] = min(max(u1, -dist.u_max), dist.u_max), min(max(u2, -dist.u_max), dist.u_max)
+    engine.disturbance(t, dist, ws.d)
 
-    @njit(_nrt=False)
-    def rhs(comp, t, y, dy, cp, mp, rk, rp, rb, rc, sines, steps, tn, tn_dt, u_max, vr_in, ws, Wa, Wc, dWa, dWc):
-        n = Wa.shape[0]
-        phi, mon, yr, dyr, ddyr, u, d, meas, inputs, _, _, _, _, _ = engine._workspace(ws, n)
-        for k in range(n):
-            for i in range(2):
-                Wc[k, i] = y[4 + 2 * k + i]
-                Wa[k, i] = y[4 + 2 * n + 2 * k + i]
-        references.evaluate(rk, rp, rb, rc, t, yr, dyr, ddyr)
-        for j in range(4):
-            meas[j] = y[j]
-        u1, u2 = law.control(cp, mp, 0.0, t, meas[:2], meas[2:], yr, dyr, ddyr, Wa, Wc, dWa, dWc, phi, mon,
-                             False)
-        engine.disturbance(t, sines, steps, tn, tn_dt, d)
-        inputs[0], inputs[1] = min(max(u1, -u_max), u_max), min(max(u2, -u_max), u_max)
-        inputs[2], inputs[3] = d[0], d[1]
-        st = set_real(comp, vr_in.ctypes.data, 4, inputs.ctypes.data) | set_time(comp, t)
-        st |= set_x(comp, meas.ctypes.data, 4) | get_dx(comp, dy.ctypes.data, 4)
-        law.weight_rates(cp, mon[law.O_s1], mon[law.O_s2], mon[law.O_mu], phi, Wa, Wc, dWa, dWc)
-        for k in range(n):
-            for i in range(2):
-                dy[4 + 2 * k + i] = dWc[k, i]
-                dy[4 + 2 * n + 2 * k + i] = dWa[k, i]
-        return st
 
-    return rhs
+@hot
+def rhs(fns, comp, t, y, dy, cp, mp, ref, dist, vr_in, mem, ws):
+    """dy/dt of the closed loop; returns the FMU calls' combined status (0: all OK)."""
+    _law_at(t, y, cp, mp, ref, dist, mem, ws)
+    inputs = ws.inputs
+    inputs[0], inputs[1], inputs[2], inputs[3] = ws.u[0], ws.u[1], ws.d[0], ws.d[1]
+    st = fns.set_real(comp, vr_in.ctypes.data, 4, inputs.ctypes.data) | fns.set_time(comp, t)
+    st |= fns.set_states(comp, ws.meas.ctypes.data, 4) | fns.get_derivatives(comp, dy.ctypes.data, 4)
+    law.weight_rates(cp, ws.mon[Monitor.s1], ws.mon[Monitor.s2], ws.mon[Monitor.mu], ws.phi, mem, ws.rates)
+    for j in range(Memory.WEIGHTS):
+        dy[4 + j] = 0.0
+    for j in range(ws.rates.shape[0]):
+        dy[4 + Memory.WEIGHTS + j] = ws.rates[j]
+    return st
+
+
+class _OutOfTime(Exception):
+    def __init__(self, t: float):
+        super().__init__(t)
+        self.t = t
+
+
+class _PlantRefused(Exception):
+    def __init__(self, t: float, diverged: bool):
+        super().__init__(t)
+        self.t, self.diverged = t, diverged
 
 
 def breakpoints(prep: engine.Prepared) -> list[float]:
@@ -67,75 +78,97 @@ def breakpoints(prep: engine.Prepared) -> list[float]:
 
 def simulate_continuous(scenario: Scenario, *, method: str = "LSODA", rtol: float = 1e-10, atol: float = 1e-12,
                         duration: float | None = None, noise_seed: int | None = None) -> Result:
-    """Integrate the continuous closed loop; the Result is sampled on the scenario's record grid."""
+    """Integrate the continuous closed loop; the Result is sampled on the scenario's record grid.
+
+    Its ``solver`` holds the integrator's statistics (method, tolerances, right-hand-side calls)."""
     sc = scenario if duration is None else scenario.with_overrides([f"sim.duration={float(duration)!r}"])
-    prep = engine.Prepared(sc, noise_seed)
+    return integrate(engine.Prepared(sc, noise_seed), method=method, rtol=rtol, atol=atol)
+
+
+def integrate(prep: engine.Prepared, *, method: str = "LSODA", rtol: float = 1e-10, atol: float = 1e-12,
+              budget: float = math.inf) -> Result:
+    """``simulate_continuous`` of a resolved scenario, within ``budget`` seconds of wall time."""
+    sc = prep.scenario
     started = _time.perf_counter()
-    fmu, vr = _instantiate(prep)
-    n = prep.neurons
-    ws, _ = engine.workspace(n, 0)
-    Wa, Wc, dWa, dWc = (np.zeros((n, 2)) for _ in range(4))
-    dist, ref = prep.dist, prep.ref
-    vr_in = np.array([vr[k] for k in ("tau1", "tau2", "d1", "d2")], dtype=np.uint32)
-    rhs = _rhs()
-    args = (prep.cp, prep.mp, ref.kind, ref.params, ref.breaks, ref.coeffs, dist.sines, dist.steps, dist.torque,
-            dist.torque_dt, dist.u_max, vr_in, ws, Wa, Wc, dWa, dWc)
+    fmu = plant.start("ModelExchange", prep.plant, prep.x0, prep.h / prep.substeps)
+    fns = plant.library().functions
+    vr_in, _ = plant.input_references()
+    mem, ws = prep.memory(), engine.scratch(prep.neurons)
+    args = (prep.cp, prep.mp, prep.ref.arrays, prep.dist, vr_in, mem, ws)
     comp = fmu.component
+    deadline = _time.monotonic() + budget
+    calls = [0]
 
     def f(t, y):
+        calls[0] += 1
+        if calls[0] % 256 == 0 and _time.monotonic() > deadline:
+            raise _OutOfTime(t)
+        y = np.ascontiguousarray(y)
         dy = np.empty_like(y)
-        if rhs(comp, t, np.ascontiguousarray(y), dy, *args) != 0:
-            raise FloatingPointError(f"the plant FMU refused the state at t = {t}")
+        if rhs(fns, comp, t, y, dy, *args) != 0:
+            raise _PlantRefused(t, bool(engine.beyond_limit(y[:4])))
         return dy
+
+    def diverging(t, y):
+        return DIVERGENCE_LIMIT - np.max(np.abs(y[:4]))
+    diverging.terminal = True  # type: ignore[attr-defined]
 
     T = prep.n_steps * prep.h
     grid = np.arange(prep.n_steps // prep.rec_every + 1) * prep.rec_every * prep.h
     edges = [0.0, *breakpoints(prep), T]
-    y = np.concatenate([prep.x0, np.zeros(4 * n)])
-    times, states, nfev, status, message = [], [], 0, "ok", "integrated"
+    y = np.concatenate([prep.x0, mem])
+    times, states, nfev = [], [], 0
+    stop, t_stop, detail = Stop.completed, T, ""
     try:
-        for a, b in zip(edges[:-1], edges[1:]):
+        for a, b in itertools.pairwise(edges):
             keep = (grid >= a) & ((grid < b) | ((b == T) & (grid <= b)))
             # b itself is always evaluated: it is the next segment's start
             t_eval = np.union1d(grid[keep], [b])
-            sol = solve_ivp(f, (a, b), y, method=method, rtol=rtol, atol=atol, t_eval=t_eval)
+            sol = solve_ivp(f, (a, b), y, method=method, rtol=rtol, atol=atol, t_eval=t_eval, events=diverging)
             nfev += sol.nfev
-            if not sol.success:
-                status, message = "failed", f"{method} failed at t = {sol.t[-1]:.6g}: {sol.message}"
-                break
             on_grid = np.isin(sol.t, grid[keep])
             times.append(sol.t[on_grid])
             states.append(sol.y.T[on_grid])
+            if sol.status == 1:
+                stop, t_stop = Stop.state_diverged, float(sol.t_events[0][0])
+                break
+            if not sol.success:
+                stop, t_stop, detail = Stop.solver_failed, float(sol.t[-1]), f"{method}: {sol.message}"
+                break
             y = sol.y[:, -1]
-    except FloatingPointError as exc:
-        status, message = "failed", str(exc)
+    except _PlantRefused as exc:
+        stop, t_stop = (Stop.state_diverged if exc.diverged else Stop.fmu_error), exc.t
+    except _OutOfTime as exc:
+        stop, t_stop, detail = Stop.timeout, exc.t, f"{budget:g} s"
     t_all = np.concatenate(times) if times else np.zeros(0)
-    Y = np.vstack(states) if states else np.zeros((0, 4 + 4 * n))
+    Y = np.vstack(states) if states else np.zeros((0, 4 + len(mem)))
     rec = _record(prep, t_all, Y, args)
-    cols = engine.record_columns(n)
+    cols = engine.record_columns(prep.neurons)
     outside = int(np.nansum(rec[:, cols.index("violated1")]) + np.nansum(rec[:, cols.index("violated2")]))
-    if status == "ok" and outside:
-        # no per-step metrics here: the tube is judged on the record grid
-        status, message = "tube_violated", f"{outside} recorded samples outside the tube"
+    # no per-step metrics here: the tube is judged on the record grid
+    status, message = classify(stop, t_stop, detail=detail)
+    if stop == Stop.completed and outside:
+        status, message = classify(stop, t_stop, outside, _depth(rec, cols))
+        message = message.replace("samples", "recorded samples", 1)
     wall = _time.perf_counter() - started
-    return Result(pd.DataFrame(rec, columns=engine.record_columns(n)), status, message, sc,
-                  {"nfev": nfev, "wall_time": wall, "method": method, "rtol": rtol}, "continuous")
+    return Result(pd.DataFrame(rec, columns=cols), status, message, sc, {"wall_time": wall}, "continuous",
+                  solver={"method": method, "rtol": rtol, "atol": atol, "nfev": nfev})
 
 
-def _record(prep, t_all, Y, args):
+def _depth(rec: np.ndarray, cols: tuple[str, ...]) -> float:
+    deepest = 0.0
+    for i in (1, 2):
+        e, lo, hi = (rec[:, cols.index(f"{c}{i}")] for c in ("e", "b_lo", "b_hi"))
+        deepest = max(deepest, float(np.nanmax(np.maximum(lo - e, e - hi), initial=0.0)))
+    return deepest
+
+
+def _record(prep: engine.Prepared, t_all, Y, args) -> np.ndarray:
     """Rows like the sampled loop's: the law evaluated (without learning) at each output state."""
-    cp, mp, rk, rp, rb, rc, sines, steps, tn, tn_dt, u_max, _, ws, Wa, Wc, dWa, dWc = args
-    n = Wa.shape[0]
-    rec = np.full((len(t_all), len(engine.record_columns(n))), np.nan)
-    phi, mon, yr, dyr, ddyr, u, d, *_ = engine.workspace_views(ws, n)
-    for row, (t, y) in enumerate(zip(t_all, Y)):
-        Wc[:] = y[4:4 + 2 * n].reshape(n, 2)
-        Wa[:] = y[4 + 2 * n:].reshape(n, 2)
-        references.evaluate(rk, rp, rb, rc, t, yr, dyr, ddyr)
-        x = np.ascontiguousarray(y[:4])
-        u1, u2 = law.control(cp, mp, 0.0, t, x[:2].copy(), x[2:].copy(), yr, dyr, ddyr, Wa, Wc, dWa, dWc, phi,
-                             mon, False)
-        u[0], u[1] = min(max(u1, -u_max), u_max), min(max(u2, -u_max), u_max)
-        engine.disturbance(t, sines, steps, tn, tn_dt, d)
-        engine._record(rec, row, t, x, yr, dyr, mon, u, d, Wa, Wc, n)
+    cp, mp, ref, dist, _, mem, ws = args
+    rec = np.full((len(t_all), len(engine.record_columns(prep.neurons))), np.nan)
+    for row, (t, y) in enumerate(zip(t_all, Y, strict=True)):
+        y = np.ascontiguousarray(y)
+        _law_at(t, y, cp, mp, ref, dist, mem, ws)
+        engine.record_row(rec, row, t, y[:4], ws, mem, prep.neurons)
     return rec

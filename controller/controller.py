@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import engine, law
+from .layouts import memory_size
 from .scenario import Scenario
 
 
@@ -19,10 +20,9 @@ class Controller:
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
         self.cp = scenario.controller_vector()
-        self.mp = np.array([float(scenario.model_parameters()[k]) for k in law.nominal.PARAMS])
+        self.mp = scenario.model_vector()
         self.neurons = int(scenario.controller["neurons"])
-        self._ws, _ = engine.workspace(self.neurons, 0)
-        self.phi, self.mon, *_ = engine.workspace_views(self._ws, self.neurons)
+        self._ws = engine.scratch(self.neurons)
         self.reset()
 
     @property
@@ -30,30 +30,27 @@ class Controller:
         return self.scenario.controller["law"]
 
     def reset(self) -> None:
-        self.Wa = np.zeros((self.neurons, 2))
-        self.Wc = np.zeros((self.neurons, 2))
-        self._dWa = np.zeros_like(self.Wa)
-        self._dWc = np.zeros_like(self.Wc)
+        self.memory = np.zeros(memory_size(self.neurons))
 
     def step(self, t: float, theta, omega, yr, dyr, ddyr, h: float, learn: bool = True) -> tuple[float, float]:
-        """Torques (u1, u2) for the measured state at time t; with ``learn`` the weights take
-        one step of length h. ``monitor()`` then holds e, the bounds, eps, z, s and mu."""
+        """Torques (u1, u2) for the measured state at time t; with ``learn`` the memory (the
+        weights) takes one step of length h. ``monitor()`` then holds e, the bounds, eps, z, s and mu."""
+        ws = self._ws
         return law.control(self.cp, self.mp, float(h), float(t), np.asarray(theta, dtype=float),
                            np.asarray(omega, dtype=float), np.asarray(yr, dtype=float), np.asarray(dyr, dtype=float),
-                           np.asarray(ddyr, dtype=float), self.Wa, self.Wc, self._dWa, self._dWc, self.phi,
-                           self.mon, learn)
+                           np.asarray(ddyr, dtype=float), self.memory, ws.phi, ws.rates, ws.mon, learn)
 
     def monitor(self) -> dict[str, float]:
-        return dict(zip(law.MONITOR, self.mon.tolist()))
+        return dict(zip(law.MONITOR, self._ws.mon.tolist(), strict=True))
 
     @property
     def state(self) -> np.ndarray:
-        """Everything the controller remembers, flat: W_a then W_c."""
-        return np.concatenate([self.Wa.ravel(), self.Wc.ravel()])
+        """Everything the controller remembers, flat, in the layout ``Memory``."""
+        return self.memory.copy()
 
     @state.setter
     def state(self, flat) -> None:
         flat = np.asarray(flat, dtype=float)
-        n = self.neurons * 2
-        self.Wa[:] = flat[:n].reshape(self.neurons, 2)
-        self.Wc[:] = flat[n:2 * n].reshape(self.neurons, 2)
+        if flat.shape != self.memory.shape:
+            raise ValueError(f"state: expected {self.memory.size} values, got {flat.size}")
+        self.memory[:] = flat

@@ -7,17 +7,24 @@ does not change the realisation; torque noise is thereby band-limited to about 1
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from .scenario import Scenario
 
 
-class Disturbances:
-    def __init__(self, sines, steps, torque, torque_dt, theta, omega, meas_dt, delay, u_max):
-        self.sines, self.steps = sines, steps
-        self.torque, self.torque_dt = torque, torque_dt
-        self.theta, self.omega, self.meas_dt = theta, omega, meas_dt
-        self.delay, self.u_max = delay, u_max
+class Disturbances(NamedTuple):
+    """A run's disturbances resolved into arrays, passed to the compiled loop as they are."""
+    sines: np.ndarray       # rows [joint, amplitude N.m, frequency Hz, phase rad]
+    steps: np.ndarray       # rows [joint, time s, amplitude N.m]
+    torque: np.ndarray      # torque noise samples (n x 2), every torque_dt
+    torque_dt: float
+    theta: np.ndarray       # measurement noise samples, every meas_dt
+    omega: np.ndarray
+    meas_dt: float
+    delay: int              # whole control periods
+    u_max: float
 
 
 def _samples(rng, std, dt, t_end):

@@ -1,97 +1,100 @@
 """Sampled-data co-simulation: the controller every h with zero-order hold, the plant FMU over h.
 
-Two masters share everything but the plant call:
-- ``fast``: one numba-compiled loop that calls the FMU's C functions through ctypes pointers;
-- ``fmpy``: a plain Python loop through fmpy's API, the reference path.
-Both evaluate the reference, disturbances, controller and metrics with the same compiled
-functions (``_controller_side``) in the same order, so they agree to rounding.
+One compiled loop, ``loop``, serves both sampled masters; only its function table differs:
+- ``fast``: the FMU binary's own C functions (crtube.controller.plant.library);
+- ``fmpy``: the same calls made through fmpy's Python API (plant.fmpy_functions), the
+  reference path.
+The loop is cached on disk (crtube.controller.jit), so a new process does not compile it again.
 """
 
 from __future__ import annotations
 
-import ctypes
 import math
+from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
 from . import law, metrics, references
 from .jit import hot
+from .layouts import REC_FORCES, REC_MONITOR, REC_WEIGHTS, Memory, Monitor, Param, Signal, memory_size, record_columns
 from .scenario import Scenario
+from .status import DIVERGENCE_LIMIT, Stop
 
-OK, DIVERGED, FAILED = 0, 1, 2
-DIVERGENCE_LIMIT = 1e3  # |theta| [rad] or |omega| [rad/s] beyond which a run is called diverged
-REC_BASE = ("t", "yr1", "yr2", "dyr1", "dyr2", "theta1", "theta2", "omega1", "omega2", *law.MONITOR,
-            "u1", "u2", "d1", "d2")
+__all__ = ["Prepared", "Scratch", "loop", "record_columns"]
 
-
-def record_columns(neurons: int) -> tuple[str, ...]:
-    w = tuple(f"{name}_{k}_{i}" for name in ("Wa", "Wc") for k in range(neurons) for i in (1, 2))
-    return REC_BASE + w
+FMI_DISCARD = 2
+CLOCK_EVERY = 4096  # steps between two looks at the clock (a step costs well under a microsecond)
+CLOCK_MONOTONIC = 1
 
 
 class Prepared:
     """A scenario resolved into the arrays the compiled loops take."""
 
     def __init__(self, sc: Scenario, noise_seed: int | None = None):
-        from crtube.controller import disturbances
+        from . import disturbances
         self.scenario = sc
-        self.ref = references.build(sc.reference, sc.reference.get("_base_dir"))
+        self.ref = references.build(sc.reference, sc.base_dir)
         self.cp = sc.controller_vector(self.ref)
-        self.mp = np.array([float(sc.model_parameters()[k]) for k in law.nominal.PARAMS])
+        self.mp = sc.model_vector()
         self.plant = sc.plant_parameters()
         sim = sc.sim
         self.h = float(sim["h"])
-        self.n_steps = int(round(sim["duration"] / self.h))
-        self.rec_every = max(1, int(round(sim["record_every"] / self.h)))
+        self.n_steps = round(sim["duration"] / self.h)
+        self.rec_every = max(1, round(sim["record_every"] / self.h))
         self.substeps = int(sim["substeps"])
         self.neurons = int(sc.controller["neurons"])
         self.dist = disturbances.build(sc, self.n_steps * self.h, noise_seed)
         self.x0 = np.array([*sc.initial["theta"], *sc.initial["omega"]], dtype=float)
-        self.settle_band = metrics.settle_band(self.cp)
         self.e0 = sc.initial_error(self.ref)
-        self.window_start = metrics.steady_window_start(self.n_steps * self.h)
+        self.interface = sim["interface"]
+
+    def judge(self) -> Judge:
+        """A fresh metrics accumulator with what it judges against."""
+        t_end = self.n_steps * self.h
+        return Judge(metrics.new_accumulator(t_end), metrics.settle_band(self.cp), self.e0,
+                     metrics.steady_window_start(t_end))
+
+    def memory(self) -> np.ndarray:
+        return np.zeros(memory_size(self.neurons))
+
+    def record(self) -> np.ndarray:
+        return np.full((self.n_steps // self.rec_every + 1, len(record_columns(self.neurons))), np.nan)
 
 
-@hot
-def _controller_side(k, h, x, hist, cp, mp, rk, rp, rb, rc, dist_sines, dist_steps, tn, tn_dt, mn_th, mn_om,
-                     mn_dt, delay, u_max, Wa, Wc, dWa, dWc, phi, mon, yr, dyr, ddyr, u, d, meas, acc, band, e0,
-                     t_ss):
-    """Reference, measurement, control, saturation, disturbance and metrics at t_k = k h.
-    Returns 0, or 1 when u is not finite (nothing is sent to the plant then)."""
-    t = k * h
-    references.evaluate(rk, rp, rb, rc, t, yr, dyr, ddyr)
-    # the measurement is the state `delay` samples ago, plus noise on its own time base
-    slot = k % (delay + 1)
-    for j in range(4):
-        hist[slot, j] = x[j]
-    old = (k - delay) % (delay + 1) if k >= delay else 0
-    th = meas[:2]
-    om = meas[2:]
-    for i in range(2):
-        th[i] = hist[old, i] + _interp(mn_th, mn_dt, t, i)
-        om[i] = hist[old, 2 + i] + _interp(mn_om, mn_dt, t, i)
-    u1, u2 = law.control(cp, mp, h, t, th, om, yr, dyr, ddyr, Wa, Wc, dWa, dWc, phi, mon, True)
-    if not (math.isfinite(u1) and math.isfinite(u2)):
-        return 1
-    u[0] = min(max(u1, -u_max), u_max)
-    u[1] = min(max(u2, -u_max), u_max)
-    disturbance(t, dist_sines, dist_steps, tn, tn_dt, d)
-    # metrics judge the true state against the tube, every step (mon holds the measured errors)
-    metrics.accumulate(acc, cp, t, h, x, yr, dyr, u, mon, band, e0, t_ss)
-    return 0
+class Judge(NamedTuple):
+    """The metrics accumulator and what it judges against: settling band, e(0), steady window."""
+    acc: np.ndarray
+    band: float
+    e0: np.ndarray
+    t_ss: float
 
 
-@hot
-def disturbance(t, sines, steps, tn, tn_dt, d):
-    """External torques d(t): band-limited noise, sinusoids (joint, amplitude, Hz, phase), steps."""
-    for i in range(2):
-        d[i] = _interp(tn, tn_dt, t, i)
-    for j in range(sines.shape[0]):
-        d[int(sines[j, 0]) - 1] += sines[j, 1] * math.sin(2.0 * math.pi * sines[j, 2] * t + sines[j, 3])
-    for j in range(steps.shape[0]):
-        if t >= steps[j, 1]:
-            d[int(steps[j, 0]) - 1] += steps[j, 2]
+class Scratch(NamedTuple):
+    """Scratch memory of one run, allocated in Python so the compiled loop allocates nothing."""
+    phi: np.ndarray         # RBF activations
+    rates: np.ndarray       # the law's weight rates (laid out like its memory's weights)
+    mon: np.ndarray         # layout Monitor
+    yr: np.ndarray
+    dyr: np.ndarray
+    ddyr: np.ndarray
+    u: np.ndarray           # applied (saturated) torques
+    d: np.ndarray           # disturbance torques
+    meas: np.ndarray        # measured theta, omega
+    inputs: np.ndarray      # tau1, tau2, d1, d2 as sent to the FMU
+    k1: np.ndarray
+    k2: np.ndarray
+    k3: np.ndarray
+    k4: np.ndarray
+    y: np.ndarray
+    hist: np.ndarray        # the last delay + 1 true states, for the measurement delay
+    timespec: np.ndarray    # the clock's struct timespec (two int64)
+
+
+def scratch(neurons: int, delay: int = 0) -> Scratch:
+    n = max(neurons, 1)
+    v = np.zeros
+    return Scratch(v(n), v(4 * n), v(len(Monitor)), v(2), v(2), v(2), v(2), v(2), v(4), v(4), v(4), v(4),
+                   v(4), v(4), v(4), v((delay + 1, 4)), np.zeros(2, dtype=np.int64))
 
 
 @hot
@@ -107,111 +110,137 @@ def _interp(samples, dt, t, i):
 
 
 @hot
-def _record(rec, row, t, x, yr, dyr, mon, u, d, Wa, Wc, n):
-    rec[row, 0] = t
-    rec[row, 1], rec[row, 2], rec[row, 3], rec[row, 4] = yr[0], yr[1], dyr[0], dyr[1]
+def disturbance(t, dist, d):
+    """External torques d(t): band-limited noise, sinusoids (joint, amplitude, Hz, phase), steps."""
+    for i in range(2):
+        d[i] = _interp(dist.torque, dist.torque_dt, t, i)
+    sines, steps = dist.sines, dist.steps
+    for j in range(sines.shape[0]):
+        d[int(sines[j, 0]) - 1] += sines[j, 1] * math.sin(2.0 * math.pi * sines[j, 2] * t + sines[j, 3])
+    for j in range(steps.shape[0]):
+        if t >= steps[j, 1]:
+            d[int(steps[j, 0]) - 1] += steps[j, 2]
+
+
+@hot
+def controller_side(k, h, x, cp, mp, ref, dist, mem, ws, judge):
+    """Reference, measurement, control, saturation, disturbance and metrics at t_k = k h.
+    Returns Stop.torque_not_finite when u is not finite (nothing is sent to the plant then)."""
+    t = k * h
+    references.evaluate_at(ref, t, ws.yr, ws.dyr, ws.ddyr)
+    # the measurement is the state `delay` samples ago, plus noise on its own time base
+    delay, hist = dist.delay, ws.hist
+    slot = k % (delay + 1)
     for j in range(4):
-        rec[row, 5 + j] = x[j]
-    m = mon.shape[0]
-    for j in range(m):
-        rec[row, 9 + j] = mon[j]
-    c = 9 + m
-    rec[row, c], rec[row, c + 1], rec[row, c + 2], rec[row, c + 3] = u[0], u[1], d[0], d[1]
-    c += 4
-    for k in range(n):
-        for i in range(2):
-            rec[row, c + 2 * k + i] = Wa[k, i]
-            rec[row, c + 2 * n + 2 * k + i] = Wc[k, i]
+        hist[slot, j] = x[j]
+    old = (k - delay) % (delay + 1) if k >= delay else 0
+    th = ws.meas[:2]
+    om = ws.meas[2:]
+    for i in range(2):
+        th[i] = hist[old, i] + _interp(dist.theta, dist.meas_dt, t, i)
+        om[i] = hist[old, 2 + i] + _interp(dist.omega, dist.meas_dt, t, i)
+    u1, u2 = law.control(cp, mp, h, t, th, om, ws.yr, ws.dyr, ws.ddyr, mem, ws.phi, ws.rates, ws.mon, True)
+    if not (math.isfinite(u1) and math.isfinite(u2)):
+        return Stop.torque_not_finite
+    u_max = dist.u_max
+    ws.u[0] = min(max(u1, -u_max), u_max)
+    ws.u[1] = min(max(u2, -u_max), u_max)
+    disturbance(t, dist, ws.d)
+    # metrics judge the true state against the tube, every step (mon holds the measured errors)
+    metrics.accumulate(judge.acc, cp, t, h, x, ws.yr, ws.u, ws.mon, judge.band, judge.e0, judge.t_ss)
+    return Stop.completed
 
 
-WORKSPACE = (len(law.MONITOR), 2, 2, 2, 2, 2, 4, 4, 4, 4, 4, 4, 4)  # after phi: mon, yr, ..., y
+@hot
+def record_row(rec, row, t, x, ws, mem, n):
+    rec[row, Signal.t] = t
+    rec[row, Signal.yr1], rec[row, Signal.yr2] = ws.yr[0], ws.yr[1]
+    rec[row, Signal.dyr1], rec[row, Signal.dyr2] = ws.dyr[0], ws.dyr[1]
+    for j in range(4):
+        rec[row, Signal.theta1 + j] = x[j]
+    for j in range(ws.mon.shape[0]):
+        rec[row, REC_MONITOR + j] = ws.mon[j]
+    rec[row, REC_FORCES], rec[row, REC_FORCES + 1] = ws.u[0], ws.u[1]
+    rec[row, REC_FORCES + 2], rec[row, REC_FORCES + 3] = ws.d[0], ws.d[1]
+    for j in range(4 * n):
+        rec[row, REC_WEIGHTS + j] = mem[Memory.WEIGHTS + j]
 
 
-def workspace(neurons: int, delay: int) -> tuple[np.ndarray, np.ndarray]:
-    """Scratch memory of one run, allocated here so the compiled loop allocates nothing."""
-    return np.zeros(max(neurons, 1) + sum(WORKSPACE)), np.zeros((delay + 1, 4))
+@hot
+def beyond_limit(v):
+    """A state is diverged when any component is beyond the limit or not finite."""
+    for j in range(v.shape[0]):
+        if not (abs(v[j]) < DIVERGENCE_LIMIT):
+            return True
+    return False
 
 
-N_MONITOR = len(law.MONITOR)
+@hot
+def _rk4(fns, comp, t, dt, x, ws):
+    """One classical RK4 step of the ME plant from x at t, in place; returns a Stop code."""
+    k1, k2, k3, k4, y = ws.k1, ws.k2, ws.k3, ws.k4, ws.y
+    st = fns.set_time(comp, t)
+    st |= fns.set_states(comp, x.ctypes.data, 4) | fns.get_derivatives(comp, k1.ctypes.data, 4)
+    for j in range(4):
+        y[j] = x[j] + (dt / 2.0) * k1[j]
+    st |= fns.set_states(comp, y.ctypes.data, 4) | fns.get_derivatives(comp, k2.ctypes.data, 4)
+    for j in range(4):
+        y[j] = x[j] + (dt / 2.0) * k2[j]
+    st |= fns.set_states(comp, y.ctypes.data, 4) | fns.get_derivatives(comp, k3.ctypes.data, 4)
+    for j in range(4):
+        y[j] = x[j] + dt * k3[j]
+    st |= fns.set_states(comp, y.ctypes.data, 4) | fns.get_derivatives(comp, k4.ctypes.data, 4)
+    if st != 0:
+        # a stage state that left the limit is the loop diverging, not the FMU failing
+        return Stop.state_diverged if beyond_limit(y) else Stop.fmu_error
+    for j in range(4):
+        x[j] = x[j] + (dt / 6.0) * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+    return Stop.completed
 
 
-def workspace_views(ws, n):
-    """Views of the scratch array: phi, mon, yr, dyr, ddyr, u, d, meas, inputs, k1..k4, y.
-    Plain Python for the fmpy master, compiled as ``_workspace`` for the fast loop."""
-    n = max(n, 1)
-    o = n + N_MONITOR
-    return (ws[:n], ws[n:o], ws[o:o + 2], ws[o + 2:o + 4], ws[o + 4:o + 6], ws[o + 6:o + 8], ws[o + 8:o + 10],
-            ws[o + 10:o + 14], ws[o + 14:o + 18], ws[o + 18:o + 22], ws[o + 22:o + 26], ws[o + 26:o + 30],
-            ws[o + 30:o + 34], ws[o + 34:o + 38])
+@hot
+def seconds(fns, ts):
+    """Monotonic time [s], the clock of Python's time.monotonic (numba has no clock of its own)."""
+    fns.clock_gettime(CLOCK_MONOTONIC, ts.ctypes.data)
+    return ts[0] + 1e-9 * ts[1]
 
 
-_workspace = hot(workspace_views)
-
-
-def fmu_functions(lib: ctypes.CDLL) -> dict:
-    """ctypes pointers to the FMU binary's C functions, with argtypes numba understands."""
-    vp, sz = ctypes.c_void_p, ctypes.c_size_t
-    sig = {"fmi2SetReal": [vp, vp, sz, vp], "fmi2GetReal": [vp, vp, sz, vp], "fmi2SetContinuousStates": [vp, vp, sz],
-           "fmi2GetDerivatives": [vp, vp, sz], "fmi2DoStep": [vp, ctypes.c_double, ctypes.c_double, ctypes.c_int],
-           "fmi2SetTime": [vp, ctypes.c_double]}
-    out = {}
-    for name, args in sig.items():
-        f = getattr(lib, name)
-        f.argtypes, f.restype = args, ctypes.c_int
-        out[name] = f
-    return out
-
-
-def make_fast_loop(fns):
-    """Compile the loop around this FMU binary's functions (numba treats them as constants)."""
-    set_real, get_real = fns["fmi2SetReal"], fns["fmi2GetReal"]
-    set_x, get_dx, do_step, set_time = (fns["fmi2SetContinuousStates"], fns["fmi2GetDerivatives"],
-                                        fns["fmi2DoStep"], fns["fmi2SetTime"])
-
-    @njit(_nrt=False)
-    def loop(comp, me, n_steps, h, substeps, x, vr_in, vr_x, cp, mp, rk, rp, rb, rc, sines, steps, tn, tn_dt,
-             mn_th, mn_om, mn_dt, delay, u_max, Wa, Wc, dWa, dWc, rec, rec_every, acc, band, e0, t_ss, ws, hist):
-        n = Wa.shape[0]
-        phi, mon, yr, dyr, ddyr, u, d, meas, inputs, k1, k2, k3, k4, y = _workspace(ws, n)
-        dt = h / substeps
-        for k in range(n_steps + 1):
-            bad = _controller_side(k, h, x, hist, cp, mp, rk, rp, rb, rc, sines, steps, tn, tn_dt, mn_th, mn_om,
-                                   mn_dt, delay, u_max, Wa, Wc, dWa, dWc, phi, mon, yr, dyr, ddyr, u, d, meas, acc,
-                                   band, e0, t_ss)
-            if k % rec_every == 0:
-                _record(rec, k // rec_every, k * h, x, yr, dyr, mon, u, d, Wa, Wc, n)
-            if bad:
-                return DIVERGED, k
-            if k == n_steps:
-                break
-            inputs[0], inputs[1], inputs[2], inputs[3] = u[0], u[1], d[0], d[1]
-            if set_real(comp, vr_in.ctypes.data, 4, inputs.ctypes.data) != 0:
-                return FAILED, k
-            t = k * h
-            if me:
-                for sub in range(substeps):
-                    st = set_time(comp, t + sub * dt)
-                    st |= set_x(comp, x.ctypes.data, 4) | get_dx(comp, k1.ctypes.data, 4)
-                    for j in range(4):
-                        y[j] = x[j] + (dt / 2.0) * k1[j]
-                    st |= set_x(comp, y.ctypes.data, 4) | get_dx(comp, k2.ctypes.data, 4)
-                    for j in range(4):
-                        y[j] = x[j] + (dt / 2.0) * k2[j]
-                    st |= set_x(comp, y.ctypes.data, 4) | get_dx(comp, k3.ctypes.data, 4)
-                    for j in range(4):
-                        y[j] = x[j] + dt * k3[j]
-                    st |= set_x(comp, y.ctypes.data, 4) | get_dx(comp, k4.ctypes.data, 4)
-                    if st != 0:
-                        return DIVERGED, k
-                    for j in range(4):
-                        x[j] = x[j] + (dt / 6.0) * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-            else:
-                if do_step(comp, t, h, 1) != 0:
-                    return DIVERGED, k
-                get_real(comp, vr_x.ctypes.data, 4, x.ctypes.data)
-            for j in range(4):
-                if not (abs(x[j]) < DIVERGENCE_LIMIT):
-                    return DIVERGED, k + 1
-        return OK, n_steps
-
-    return loop
+@hot
+def loop(fns, comp, me, n_steps, h, substeps, x, vr_in, vr_x, cp, mp, ref, dist, mem, ws, judge, rec, rec_every,
+         budget):
+    """The sampled-data loop: returns (Stop code, the step it stopped at). ``budget`` [s] of
+    wall time counts from here, after compilation: past it the loop stops with Stop.timeout."""
+    n = int(cp[Param.neurons])
+    dt = h / substeps
+    inputs = ws.inputs
+    deadline = seconds(fns, ws.timespec) + budget
+    for k in range(n_steps + 1):
+        if k % CLOCK_EVERY == CLOCK_EVERY - 1 and seconds(fns, ws.timespec) > deadline:
+            return Stop.timeout, k
+        stop = controller_side(k, h, x, cp, mp, ref, dist, mem, ws, judge)
+        if k % rec_every == 0:
+            record_row(rec, k // rec_every, k * h, x, ws, mem, n)
+        if stop != Stop.completed:
+            return stop, k
+        if k == n_steps:
+            break
+        inputs[0], inputs[1], inputs[2], inputs[3] = ws.u[0], ws.u[1], ws.d[0], ws.d[1]
+        if fns.set_real(comp, vr_in.ctypes.data, 4, inputs.ctypes.data) != 0:
+            return Stop.fmu_error, k
+        t = k * h
+        if me:
+            for sub in range(substeps):
+                stop = _rk4(fns, comp, t + sub * dt, dt, x, ws)
+                if stop != Stop.completed:
+                    return stop, k
+                if beyond_limit(x):
+                    return Stop.state_diverged, k + 1
+        else:
+            status = fns.do_step(comp, t, h, 1)
+            if status == FMI_DISCARD:  # the FMU's own state stopped being finite inside the step
+                return Stop.state_diverged, k + 1
+            if status != 0 or fns.get_real(comp, vr_x.ctypes.data, 4, x.ctypes.data) != 0:
+                return Stop.fmu_error, k
+            if beyond_limit(x):
+                return Stop.state_diverged, k + 1
+    return Stop.completed, n_steps

@@ -48,6 +48,13 @@ def export_controller(out_dir: str | Path, scenario: Scenario) -> Path:
     return fmu
 
 
+def _child(element, tag: str):
+    found = element.find(tag)
+    if found is None:
+        raise ValueError(f"modelDescription.xml: no <{tag}> in <{element.tag}>")
+    return found
+
+
 def _declare_initial_unknowns(fmu: Path) -> None:
     """pythonfmu leaves ModelStructure/InitialUnknowns empty. The standard wants every output
     whose initial value is calculated there, and fmpy's validation checks it."""
@@ -57,8 +64,8 @@ def _declare_initial_unknowns(fmu: Path) -> None:
         entries = {i: zf.read(i.filename) for i in zf.infolist()}
     info = next(i for i in entries if i.filename == "modelDescription.xml")
     root = ET.fromstring(entries[info])
-    variables = root.find("ModelVariables").findall("ScalarVariable")
-    structure = root.find("ModelStructure")
+    variables = _child(root, "ModelVariables").findall("ScalarVariable")
+    structure = _child(root, "ModelStructure")
     initial = structure.find("InitialUnknowns")
     if initial is None:
         initial = ET.Element("InitialUnknowns")
@@ -91,7 +98,7 @@ def system_description(scenario: Scenario, plant_fmu: str, controller_fmu: str) 
     import xml.etree.ElementTree as ET
     for prefix, uri in SSD_NS.items():
         ET.register_namespace(prefix, uri)
-    q = lambda ns, tag: f"{{{SSD_NS[ns]}}}{tag}"  # noqa: E731
+    q = lambda ns, tag: f"{{{SSD_NS[ns]}}}{tag}"
     root = ET.Element(q("ssd", "SystemStructureDescription"), {"version": "1.0", "name": "ContinuumRobotLoop"})
     system = ET.SubElement(root, q("ssd", "System"), {"name": "loop"})
     elements = ET.SubElement(system, q("ssd", "Elements"))

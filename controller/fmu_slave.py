@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import math
+from typing import ClassVar
 
 import numpy as np
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
@@ -29,7 +30,7 @@ NUMERIC_PARAMETERS = tuple(k for k, v in CONTROLLER_DEFAULTS.items() if isinstan
 
 
 class CrtubeControllerBase(Fmi2Slave):
-    SCENARIO: dict = {}  # the resolved scenario the FMU was exported with; the subclass sets it
+    SCENARIO: ClassVar[dict] = {}  # the resolved scenario the FMU was exported with; the subclass sets it
 
     author = "crtube"
     description = "Safe prescribed-time RL controller (Jabari et al. 2025), crtube"
@@ -84,6 +85,7 @@ class CrtubeControllerBase(Fmi2Slave):
         return self._ref(self.time)
 
     def _step(self, h: float, learn: bool) -> tuple[float, float]:
+        assert self.ctl is not None, "the controller is made at exitInitializationMode"
         yr, dyr, ddyr = self._reference()
         u1, u2 = self.ctl.step(self.time, [self.theta1, self.theta2], [self.omega1, self.omega2], yr, dyr, ddyr, h,
                                learn)
@@ -94,7 +96,7 @@ class CrtubeControllerBase(Fmi2Slave):
     def _outputs(self) -> dict:
         if self._cache is None:
             u1, u2 = self._step(0.0, learn=False)
-            mon = self.ctl.monitor()
+            mon = self.ctl.monitor()  # type: ignore[union-attr]  # _step made sure
             self._cache = {"tau1": u1, "tau2": u2, **{k: mon[k] for k in OUTPUT_MONITOR},
                            "violated": mon["violated1"] > 0 or mon["violated2"] > 0}
         return self._cache
@@ -117,7 +119,7 @@ class CrtubeControllerBase(Fmi2Slave):
             d["reference"] = {"kind": "min_jerk", "start": yr0, "stop": yr0, "duration": 1.0}
         d["initial"] = {"theta": [self.theta1, self.theta2], "omega": [self.omega1, self.omega2]}
         self.ctl = Controller(Scenario.from_dict(d))
-        self._ref = build_reference(self.scenario.reference, self.scenario.reference.get("_base_dir"))
+        self._ref = build_reference(self.scenario.reference, self.scenario.base_dir)
         self._cache = None
 
     def do_step(self, current_time, step_size):

@@ -1,12 +1,47 @@
-"""How the hot path is compiled.
+"""How the hot path is compiled, and where the compiled code is kept.
 
 Numba counts references on every array passed between compiled functions: with some twenty
 arrays crossing each control step that was ~0.8 us of atomic increments and decrements per
 step (measured with benchmarks/step_cost.py). The per-step functions allocate nothing, so they
 are compiled without the runtime's reference counting (numba's ``_nrt=False``). Arrays are
 allocated in Python and passed in.
+
+Compiled code is cached on disk, so a new process (every campaign worker) loads it instead of
+compiling again. numba invalidates a cached function only when its own file changes, not when
+a function it calls from another file does; the cache therefore lives in a directory keyed by
+crtube's code checksum, and any edit to crtube starts a fresh one. ``CRTUBE_CACHE_DIR``
+chooses its root (default: the user's cache directory); where it cannot be written numba falls
+back to its own locations.
 """
 
-from numba import njit
+from __future__ import annotations
 
-hot = njit(cache=True, _nrt=False)
+import os
+from pathlib import Path
+
+from numba import config, njit
+
+from crtube.checksum import code_checksum
+
+
+def cache_root() -> Path:
+    root = os.environ.get("CRTUBE_CACHE_DIR")
+    if root:
+        return Path(root)
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "crtube"
+
+
+CACHE_DIR = cache_root() / "numba" / code_checksum()[:16]
+
+_compile = njit(cache=True, _nrt=False)  # type: ignore[call-overload]  # _nrt: numba-private, see above
+
+
+def hot(func):
+    """Compile ``func`` for the hot path, cached in CACHE_DIR."""
+    # numba fixes a function's cache location when it is decorated, from its global setting
+    saved = config.CACHE_DIR
+    config.CACHE_DIR = str(CACHE_DIR)
+    try:
+        return _compile(func)
+    finally:
+        config.CACHE_DIR = saved

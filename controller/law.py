@@ -10,28 +10,14 @@ from __future__ import annotations
 
 import math
 
-from .jit import hot
-
 from . import nominal
+from .jit import hot
+from .layouts import Boundary, Law, Memory, Monitor, Param
 
-# Laws. The ablations keep the paper's law and remove one ingredient each.
-PROPOSED, NO_RL, CONST_MU, NO_TUBE, PD, PTSMC = range(6)
-LAWS = {"proposed": PROPOSED, "no_rl": NO_RL, "const_mu": CONST_MU, "no_tube": NO_TUBE,
-        "computed_torque_pd": PD, "pt_smc": PTSMC}
-# Boundaries: the paper's monotone tube, or the exponential funnel of classic PPC.
-TUBE, FUNNEL = 0, 1
-BOUNDARIES = {"tube": TUBE, "funnel": FUNNEL}
-
-PARAMS = ("law", "boundary", "Tp", "sigma", "delta", "mu_max", "mu_const", "gamma_a", "gamma_c",
-          "Gamma_a", "Gamma_c", "rho", "neurons", "s_scale", "q0_1", "q0_2", "q_inf", "alpha", "Tc",
-          "lambda_lo", "lambda_hi", "eps_min", "sign_1", "sign_2", "funnel_a", "kp", "kd",
-          "smc_lambda", "smc_T", "smc_p", "smc_k", "smc_phi")
-P = {name: i for i, name in enumerate(PARAMS)}
-# numba reads module-level integers as constants (it cannot index a dict): I_<param>, O_<monitor>
-globals().update({f"I_{name}": i for i, name in enumerate(PARAMS)})
-MONITOR = ("e1", "e2", "b_lo1", "b_hi1", "b_lo2", "b_hi2", "eps1", "eps2", "z1", "z2", "s1", "s2", "mu",
-           "violated1", "violated2")
-globals().update({f"O_{name}": i for i, name in enumerate(MONITOR)})
+LAWS = {law.name: law for law in Law}
+BOUNDARIES = {b.name: b for b in Boundary}
+PARAMS = tuple(Param.__members__)
+MONITOR = tuple(Monitor.__members__)
 MAX_NEURONS = 64
 
 
@@ -68,15 +54,15 @@ def funnel_q(t, rho0, rho_inf, a):
 @hot
 def bounds(cp, i, t):
     """b_lo, b_hi and (d/dt, d2/dt2) of b_lo and of the width for joint i (0 or 1)."""
-    lo, hi = cp[I_lambda_lo], cp[I_lambda_hi]
-    sg = cp[I_sign_1 + i]
-    q0 = cp[I_q0_1 + i]
-    if cp[I_boundary] == FUNNEL:
-        q, dq, ddq = funnel_q(t, q0, cp[I_q_inf], cp[I_funnel_a])
+    lo, hi = cp[Param.lambda_lo], cp[Param.lambda_hi]
+    sg = cp[Param.sign_1 + i]
+    q0 = cp[Param.q0_1 + i]
+    if int(cp[Param.boundary]) == Boundary.funnel:
+        q, dq, ddq = funnel_q(t, q0, cp[Param.q_inf], cp[Param.funnel_a])
         shift, dshift, ddshift = 0.0, 0.0, 0.0  # symmetric about 0: overshoot is admissible
     else:
-        q, dq, ddq = tube_q(t, q0, cp[I_q_inf], cp[I_alpha], cp[I_Tc])
-        shift, dshift, ddshift = sg * (q - cp[I_q_inf]), sg * dq, sg * ddq
+        q, dq, ddq = tube_q(t, q0, cp[Param.q_inf], cp[Param.alpha], cp[Param.Tc])
+        shift, dshift, ddshift = sg * (q - cp[Param.q_inf]), sg * dq, sg * ddq
     b_lo = shift - lo * q
     width = (lo + hi) * q
     return b_lo, b_lo + width, dshift - lo * dq, ddshift - lo * ddq, width, (lo + hi) * dq, (lo + hi) * ddq
@@ -103,25 +89,25 @@ def transform(e, de, b_lo, db_lo, ddb_lo, w, dw, ddw, eps_min):
 @hot
 def gain(cp, t):
     """Prescribed-time gain mu and d mu/dt: sigma/(Tp - t) capped at mu_max, delta after Tp."""
-    if cp[I_law] == CONST_MU:
-        return cp[I_mu_const], 0.0
-    Tp = cp[I_Tp]
+    if int(cp[Param.law]) == Law.const_mu:
+        return cp[Param.mu_const], 0.0
+    Tp = cp[Param.Tp]
     if t >= Tp:
-        return cp[I_delta], 0.0
+        return cp[Param.delta], 0.0
     d = Tp - t
-    mu = cp[I_sigma] / d
-    if mu >= cp[I_mu_max]:
-        return cp[I_mu_max], 0.0
-    return mu, cp[I_sigma] / (d * d)
+    mu = cp[Param.sigma] / d
+    if mu >= cp[Param.mu_max]:
+        return cp[Param.mu_max], 0.0
+    return mu, cp[Param.sigma] / (d * d)
 
 
 @hot
 def rbf(cp, s1, s2, phi):
     """phi_k = exp(-|s - m_k|^2 / rho^2), centres m_k = c_k (1, 1), c_k evenly in [-1, 1]."""
-    n = int(cp[I_neurons])
-    k2 = cp[I_s_scale]
+    n = int(cp[Param.neurons])
+    k2 = cp[Param.s_scale]
     x1, x2 = s1 * k2, s2 * k2
-    rho2 = cp[I_rho] ** 2
+    rho2 = cp[Param.rho] ** 2
     for k in range(n):
         c = -1.0 + 2.0 * k / (n - 1) if n > 1 else 0.0
         phi[k] = math.exp(-((x1 - c) ** 2 + (x2 - c) ** 2) / rho2)
@@ -130,7 +116,7 @@ def rbf(cp, s1, s2, phi):
 @hot
 def _smc_reaching(cp, sv):
     """Predefined-time reaching law (Sanchez-Torres et al. 2018 class), tanh-smoothed sign."""
-    p, T, k, phi = cp[I_smc_p], cp[I_smc_T], cp[I_smc_k], cp[I_smc_phi]
+    p, T, k, phi = cp[Param.smc_p], cp[Param.smc_T], cp[Param.smc_k], cp[Param.smc_phi]
     a = abs(sv)
     return -(1.0 / (p * T)) * math.exp(a ** p) * a ** (1.0 - p) * math.tanh(sv / phi) - k * sv
 
@@ -141,70 +127,73 @@ def _joint(cp, i, t, law, e, de, mu, dmu, f, ddyr, mon):
     is the model-based part of the law without the RL term."""
     b_lo, b_hi, db_lo, ddb_lo, w, dw, ddw = bounds(cp, i, t)
     eps_raw = (e - b_lo) / w
-    mon[O_e1 + i] = e
-    mon[O_b_lo1 + 2 * i] = b_lo
-    mon[O_b_hi1 + 2 * i] = b_hi
-    mon[O_eps1 + i] = eps_raw
-    mon[O_violated1 + i] = 0.0 if 0.0 < eps_raw < 1.0 else 1.0
-    if law == NO_TUBE:
+    mon[Monitor.e1 + i] = e
+    mon[Monitor.b_lo1 + 2 * i] = b_lo
+    mon[Monitor.b_hi1 + 2 * i] = b_hi
+    mon[Monitor.eps1 + i] = eps_raw
+    mon[Monitor.violated1 + i] = 0.0 if 0.0 < eps_raw < 1.0 else 1.0
+    if law == Law.no_tube:
         z, dz, r, dr, dom = e, de, 1.0, 0.0, 0.0
     else:
-        _, z, dz, r, dr, _, dom = transform(e, de, b_lo, db_lo, ddb_lo, w, dw, ddw, cp[I_eps_min])
-    mon[O_z1 + i] = z
-    if law == PD:
-        sv = de + cp[I_kp] / cp[I_kd] * e
-        mon[O_s1 + i] = sv
-        return sv, 1.0, ddyr - cp[I_kd] * de - cp[I_kp] * e - f
-    if law == PTSMC:
-        sv = de + cp[I_smc_lambda] * e
-        mon[O_s1 + i] = sv
-        return sv, 1.0, _smc_reaching(cp, sv) - f + ddyr - cp[I_smc_lambda] * de
+        _, z, dz, r, dr, _, dom = transform(e, de, b_lo, db_lo, ddb_lo, w, dw, ddw, cp[Param.eps_min])
+    mon[Monitor.z1 + i] = z
+    if law == Law.computed_torque_pd:
+        sv = de + cp[Param.kp] / cp[Param.kd] * e
+        mon[Monitor.s1 + i] = sv
+        return sv, 1.0, ddyr - cp[Param.kd] * de - cp[Param.kp] * e - f
+    if law == Law.pt_smc:
+        sv = de + cp[Param.smc_lambda] * e
+        mon[Monitor.s1 + i] = sv
+        return sv, 1.0, _smc_reaching(cp, sv) - f + ddyr - cp[Param.smc_lambda] * de
     sv = dz + mu * z
-    mon[O_s1 + i] = sv
-    gamma = 0.5 * (cp[I_gamma_a] + cp[I_gamma_c])
+    mon[Monitor.s1 + i] = sv
+    gamma = 0.5 * (cp[Param.gamma_a] + cp[Param.gamma_c])
     v = (mu + gamma) * sv + r * (f - ddyr) + dr * de + dom + dmu * z + mu * dz
     return sv, r, -v / r
 
 
 @hot
-def weight_rates(cp, s1, s2, mu, phi, Wa, Wc, dWa, dWc):
-    """dW_c/dt = -Gamma_c (Phi s' + mu W_c), dW_a/dt = -Gamma_a mu (W_a - W_c) (Eqs. 61, 68)."""
-    Ga, Gc = cp[I_Gamma_a], cp[I_Gamma_c]
-    for k in range(int(cp[I_neurons])):
+def weight_rates(cp, s1, s2, mu, phi, mem, rates):
+    """dW_c/dt = -Gamma_c (Phi s' + mu W_c), dW_a/dt = -Gamma_a mu (W_a - W_c) (Eqs. 61, 68),
+    into ``rates`` laid out like the weights in ``mem`` (W_a block, then W_c block)."""
+    Ga, Gc = cp[Param.Gamma_a], cp[Param.Gamma_c]
+    n = int(cp[Param.neurons])
+    w = Memory.WEIGHTS
+    for k in range(n):
         for i in range(2):
             si = s1 if i == 0 else s2
-            dWc[k, i] = -Gc * (phi[k] * si + mu * Wc[k, i])
-            dWa[k, i] = -Ga * mu * (Wa[k, i] - Wc[k, i])
+            a, c = w + 2 * k + i, w + 2 * n + 2 * k + i
+            rates[c - w] = -Gc * (phi[k] * si + mu * mem[c])
+            rates[a - w] = -Ga * mu * (mem[a] - mem[c])
 
 
 @hot
-def control(cp, mp, h, t, th, om, yr, dyr, ddyr, Wa, Wc, dWa, dWc, phi, mon, learn):
+def control(cp, mp, h, t, th, om, yr, dyr, ddyr, mem, phi, rates, mon, learn):
     """One control step: returns (u1, u2) and fills ``mon`` and ``phi``; with ``learn`` the
-    actor and critic weights take one forward-Euler step of length h (a digital controller's
-    update; dWa, dWc are scratch for the rates).
+    law's memory (actor and critic weights) takes one forward-Euler step of length h (a
+    digital controller's update; ``rates`` is scratch for the weights' rates).
 
     Every law computes a desired acceleration-like vector a and applies u = M(theta) a with the
     nominal M; for the paper's law a = -diag(1/r) v (docs/controller.md)."""
     f1, f2, M11, M12, M22 = nominal.drift(mp, th[0], th[1], om[0], om[1])
-    law = int(cp[I_law])
+    law = int(cp[Param.law])
     mu, dmu = gain(cp, t)
-    mon[O_mu] = mu
+    mon[Monitor.mu] = mu
     s1, r1, a1 = _joint(cp, 0, t, law, th[0] - yr[0], om[0] - dyr[0], mu, dmu, f1, ddyr[0], mon)
     s2, r2, a2 = _joint(cp, 1, t, law, th[1] - yr[1], om[1] - dyr[1], mu, dmu, f2, ddyr[1], mon)
-    if law == PROPOSED or law == CONST_MU or law == NO_TUBE:
-        n = int(cp[I_neurons])
+    if law == Law.proposed or law == Law.const_mu or law == Law.no_tube:
+        n = int(cp[Param.neurons])
         rbf(cp, s1, s2, phi)
+        w = Memory.WEIGHTS
         w1 = 0.0
         w2 = 0.0
         for k in range(n):
-            w1 += Wa[k, 0] * phi[k]
-            w2 += Wa[k, 1] * phi[k]
+            w1 += mem[w + 2 * k] * phi[k]
+            w2 += mem[w + 2 * k + 1] * phi[k]
         a1 -= w1 / r1
         a2 -= w2 / r2
         if learn:
-            weight_rates(cp, s1, s2, mu, phi, Wa, Wc, dWa, dWc)
-            for k in range(n):
-                for i in range(2):
-                    Wc[k, i] += h * dWc[k, i]
-                    Wa[k, i] += h * dWa[k, i]
+            weight_rates(cp, s1, s2, mu, phi, mem, rates)
+            for j in range(4 * n):
+                mem[w + j] += h * rates[j]
     return M11 * a1 + M12 * a2, M12 * a1 + M22 * a2

@@ -10,22 +10,16 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from .jit import hot
+from .layouts import ACCUMULATOR_SIZE, JOINT_SLOTS, GlobalSlot, JointSlot, Monitor, Param
 
-from . import law
-
-JOINT = ("iae", "ise", "itae", "last_out_abs", "last_out_rel", "overshoot", "violation_samples",
-         "violation_depth", "min_margin", "steady_max_abs_e", "final_abs_e")
-GLOBAL = ("int_u2", "int_abs_u", "max_abs_u", "tv_u", "prev_u1", "prev_u2", "have_prev", "t_end")
-J = {k: i for i, k in enumerate(JOINT)}
-G = {k: 2 * len(JOINT) + i for i, k in enumerate(GLOBAL)}
-SIZE = 2 * len(JOINT) + len(GLOBAL)
 STEADY_WINDOW = 1.0  # [s]: steady state is the last second (the second half of runs under 2 s)
 
 
 def settle_band(cp) -> float:
     """The absolute settling band: the tube's final band, min(lambda_lo, lambda_hi) q_inf (0.005 rad)."""
-    return min(cp[law.I_lambda_lo], cp[law.I_lambda_hi]) * cp[law.I_q_inf]
+    return min(cp[Param.lambda_lo], cp[Param.lambda_hi]) * cp[Param.q_inf]
 
 
 def steady_window_start(t_end: float) -> float:
@@ -33,66 +27,64 @@ def steady_window_start(t_end: float) -> float:
 
 
 def new_accumulator(t_end: float) -> np.ndarray:
-    acc = np.zeros(SIZE)
+    acc = np.zeros(ACCUMULATOR_SIZE)
     for i in range(2):
-        acc[i * len(JOINT) + J["last_out_abs"]] = -1.0
-        acc[i * len(JOINT) + J["last_out_rel"]] = -1.0
-        acc[i * len(JOINT) + J["min_margin"]] = math.inf
-    acc[G["t_end"]] = t_end
+        o = i * JOINT_SLOTS
+        acc[o + JointSlot.last_out_abs] = -1.0
+        acc[o + JointSlot.last_out_rel] = -1.0
+        acc[o + JointSlot.min_margin] = math.inf
+    acc[GlobalSlot.t_end] = t_end
     return acc
 
 
 @hot
-def accumulate(acc, cp, t, h, x, yr, dyr, u, mon, band, e0, t_ss):
+def accumulate(acc, cp, t, h, x, yr, u, mon, band, e0, t_ss):
     """One step; the tube bounds at t come from the law's monitor vector (computed once)."""
-    nj = 11
-    held = t < acc[2 * nj + 7] - 0.5 * h  # the last sample's u is never applied
+    held = t < acc[GlobalSlot.t_end] - 0.5 * h  # the last sample's u is never applied
     for i in range(2):
-        o = i * nj
+        o = i * JOINT_SLOTS
         e = x[i] - yr[i]
         a = abs(e)
         if held:
-            acc[o + 0] += a * h
-            acc[o + 1] += e * e * h
-            acc[o + 2] += t * a * h
+            acc[o + JointSlot.iae] += a * h
+            acc[o + JointSlot.ise] += e * e * h
+            acc[o + JointSlot.itae] += t * a * h
         if a > band:
-            acc[o + 3] = t
+            acc[o + JointSlot.last_out_abs] = t
         if e0[i] != 0.0 and a > 0.02 * abs(e0[i]):
-            acc[o + 4] = t
+            acc[o + JointSlot.last_out_rel] = t
         if e0[i] > 0.0:
-            over = -e - cp[law.I_lambda_lo] * cp[law.I_q_inf]
+            over = -e - cp[Param.lambda_lo] * cp[Param.q_inf]
         elif e0[i] < 0.0:
-            over = e - cp[law.I_lambda_hi] * cp[law.I_q_inf]
+            over = e - cp[Param.lambda_hi] * cp[Param.q_inf]
         else:
             over = a - band
-        acc[o + 5] = max(acc[o + 5], over)
-        b_lo, b_hi = mon[law.O_b_lo1 + 2 * i], mon[law.O_b_hi1 + 2 * i]
+        acc[o + JointSlot.overshoot] = max(acc[o + JointSlot.overshoot], over)
+        b_lo, b_hi = mon[Monitor.b_lo1 + 2 * i], mon[Monitor.b_hi1 + 2 * i]
         margin = min(e - b_lo, b_hi - e)
         if margin <= 0.0 or not math.isfinite(e):
-            acc[o + 6] += 1.0
-            acc[o + 7] = max(acc[o + 7], -margin)
-        acc[o + 8] = min(acc[o + 8], margin)
+            acc[o + JointSlot.violation_samples] += 1.0
+            acc[o + JointSlot.violation_depth] = max(acc[o + JointSlot.violation_depth], -margin)
+        acc[o + JointSlot.min_margin] = min(acc[o + JointSlot.min_margin], margin)
         if t >= t_ss:
-            acc[o + 9] = max(acc[o + 9], a)
-        acc[o + 10] = a
-    g = 2 * nj
+            acc[o + JointSlot.steady_max_abs_e] = max(acc[o + JointSlot.steady_max_abs_e], a)
+        acc[o + JointSlot.final_abs_e] = a
     if held:
-        acc[g + 0] += (u[0] * u[0] + u[1] * u[1]) * h
-        acc[g + 1] += (abs(u[0]) + abs(u[1])) * h
-        acc[g + 2] = max(acc[g + 2], abs(u[0]), abs(u[1]))
-        if acc[g + 6] > 0.0:
-            acc[g + 3] += abs(u[0] - acc[g + 4]) + abs(u[1] - acc[g + 5])
-        acc[g + 4], acc[g + 5], acc[g + 6] = u[0], u[1], 1.0
+        acc[GlobalSlot.int_u2] += (u[0] * u[0] + u[1] * u[1]) * h
+        acc[GlobalSlot.int_abs_u] += (abs(u[0]) + abs(u[1])) * h
+        acc[GlobalSlot.max_abs_u] = max(acc[GlobalSlot.max_abs_u], abs(u[0]), abs(u[1]))
+        if acc[GlobalSlot.have_prev] > 0.0:
+            acc[GlobalSlot.tv_u] += abs(u[0] - acc[GlobalSlot.prev_u1]) + abs(u[1] - acc[GlobalSlot.prev_u2])
+        acc[GlobalSlot.prev_u1], acc[GlobalSlot.prev_u2], acc[GlobalSlot.have_prev] = u[0], u[1], 1.0
 
 
 def finalize(acc: np.ndarray, h: float, t_last: float, e0) -> dict:
     """The metrics of docs/metrics.md from the accumulator of a run that reached t_last."""
-    out = {}
-    nj = len(JOINT)
+    out: dict = {}
     for i in range(2):
-        a = acc[i * nj:(i + 1) * nj]
+        a = acc[i * JOINT_SLOTS:(i + 1) * JOINT_SLOTS]
         n = i + 1
-        for key, j in (("settling_time", J["last_out_abs"]), ("settling_time_2pct", J["last_out_rel"])):
+        for key, j in (("settling_time", JointSlot.last_out_abs), ("settling_time_2pct", JointSlot.last_out_rel)):
             last = a[j]
             if key == "settling_time_2pct" and e0[i] == 0.0:
                 out[f"{key}_{n}"] = math.nan  # no 2 % band of a zero initial error
@@ -103,16 +95,14 @@ def finalize(acc: np.ndarray, h: float, t_last: float, e0) -> dict:
             else:
                 out[f"{key}_{n}"] = last + h
         out[f"settled_{n}"] = not math.isnan(out[f"settling_time_{n}"])
-        out[f"overshoot_{n}"] = max(0.0, a[J["overshoot"]])
-        out[f"violation_samples_{n}"] = int(a[J["violation_samples"]])
-        out[f"violation_duration_{n}"] = a[J["violation_samples"]] * h
-        out[f"violation_depth_{n}"] = a[J["violation_depth"]]
-        out[f"min_margin_{n}"] = a[J["min_margin"]]
-        out[f"iae_{n}"], out[f"ise_{n}"], out[f"itae_{n}"] = a[J["iae"]], a[J["ise"]], a[J["itae"]]
-        out[f"steady_max_abs_e_{n}"] = a[J["steady_max_abs_e"]]
+        out[f"overshoot_{n}"] = max(0.0, a[JointSlot.overshoot])
+        out[f"violation_samples_{n}"] = int(a[JointSlot.violation_samples])
+        out[f"violation_duration_{n}"] = a[JointSlot.violation_samples] * h
+        out[f"violation_depth_{n}"] = a[JointSlot.violation_depth]
+        out[f"min_margin_{n}"] = a[JointSlot.min_margin]
+        out[f"iae_{n}"], out[f"ise_{n}"], out[f"itae_{n}"] = a[JointSlot.iae], a[JointSlot.ise], a[JointSlot.itae]
+        out[f"steady_max_abs_e_{n}"] = a[JointSlot.steady_max_abs_e]
     out["tube_violations"] = out["violation_samples_1"] + out["violation_samples_2"]
-    out["int_u2"] = acc[G["int_u2"]]
-    out["int_abs_u"] = acc[G["int_abs_u"]]
-    out["max_abs_u"] = acc[G["max_abs_u"]]
-    out["tv_u"] = acc[G["tv_u"]]
+    for slot in (GlobalSlot.int_u2, GlobalSlot.int_abs_u, GlobalSlot.max_abs_u, GlobalSlot.tv_u):
+        out[slot.name] = acc[slot]
     return out

@@ -2,7 +2,8 @@
 
 A deliberate second implementation of the physics in fmu/c/robot.c, with its own parameters
 (which may differ from the plant's, to study mismatch); tests hold it to the FMU within 1e-12.
-Parameters are a float64 vector in the order of ``PARAMS`` so numba-compiled loops can take it.
+Parameters are a float64 vector in the layout ``ModelParam`` so numba-compiled loops can take
+it; their defaults are the plant FMU's, from its variable table.
 """
 
 from __future__ import annotations
@@ -10,11 +11,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from .jit import hot
+from crtube.fmu import variables
 
-PARAMS = ("l1", "l2", "m1", "m2", "E", "I", "J1", "J2", "g", "b1", "b2", "mounting")
-DEFAULTS = {"l1": 0.3, "l2": 0.3, "m1": 0.01, "m2": 0.01, "E": 2.1e11, "I": 3.97e-12, "J1": 0.0, "J2": 0.0,
-            "g": 9.81, "b1": 0.0, "b2": 0.0, "mounting": 0}
+from .jit import hot
+from .layouts import ModelParam
+
+PARAMS = tuple(ModelParam.__members__)
+DEFAULTS = variables.parameter_defaults()
 
 
 def parameter_vector(values: dict | None = None) -> np.ndarray:
@@ -57,7 +60,8 @@ def kernels(t):
 @hot
 def terms(p, th1, th2, om1, om2):
     """(M11, M12, M22, C1, C2, K1, K2) of the nominal model."""
-    l1, l2, m1, m2, E, I, J1, J2, g = p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8]
+    l1, l2, m1, m2 = p[ModelParam.l1], p[ModelParam.l2], p[ModelParam.m1], p[ModelParam.m2]
+    E, I, J1, J2, g = p[ModelParam.E], p[ModelParam.I], p[ModelParam.J1], p[ModelParam.J2], p[ModelParam.g]
     a1, b1, da1, db1 = kernels(th1)
     a2, b2, da2, db2 = kernels(th2)
     p1, q1 = 1.0 - a1 - th1 * b1, b1 - th1 * a1
@@ -76,7 +80,7 @@ def terms(p, th1, th2, om1, om2):
     C1 = 0.5 * M11_1 * om1 * om1 + M11_2 * om1 * om2 + M12_2 * om2 * om2
     C2 = (M12_1 - 0.5 * M11_2) * om1 * om1 + 0.5 * M22_2 * om2 * om2
     u2 = th2 * a2
-    mounting = int(p[11])
+    mounting = int(p[ModelParam.mounting])
     if mounting == 2:
         G1 = l1 * (m1 + m2) * p1 + m2 * l2 * (-s1 * u2 + c1 * w2)
         G2 = l2 * m2 * (c1 * p2 + s1 * q2)
@@ -93,7 +97,7 @@ def terms(p, th1, th2, om1, om2):
 def drift(p, th1, th2, om1, om2):
     """f = -M^-1 (C + K + D om) and M, for the law u = -M diag(1/r) v."""
     M11, M12, M22, C1, C2, K1, K2 = terms(p, th1, th2, om1, om2)
-    r1 = -(C1 + K1 + p[9] * om1)
-    r2 = -(C2 + K2 + p[10] * om2)
+    r1 = -(C1 + K1 + p[ModelParam.b1] * om1)
+    r2 = -(C2 + K2 + p[ModelParam.b2] * om2)
     det = M11 * M22 - M12 * M12
     return (M22 * r1 - M12 * r2) / det, (M11 * r2 - M12 * r1) / det, M11, M12, M22

@@ -6,10 +6,13 @@ so the compiled loop evaluates it at t_k = k h without calling back into Python.
 
 from __future__ import annotations
 
+import itertools
 import math
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
+
 from .jit import hot
 
 SINE, STEP_RAMP, MULTISINE, MIN_JERK, TABLE = range(5)
@@ -18,6 +21,14 @@ KINDS = {"sine": SINE, "step_ramp": STEP_RAMP, "multisine": MULTISINE, "min_jerk
 # The paper's case 2 gives no levels; these are ours (docs/controller.md): slopes per segment.
 STEP_RAMP_CORNERS = (2.0, 4.0, 6.0, 8.0)
 STEP_RAMP_SLOPES = (0.25, 0.0, -0.25, 0.0, 0.25)
+
+
+class ReferenceArrays(NamedTuple):
+    """What the compiled loop evaluates: a kind code, its parameters, spline breaks/coefficients."""
+    kind: int
+    params: np.ndarray
+    breaks: np.ndarray
+    coeffs: np.ndarray
 
 
 class Reference:
@@ -29,6 +40,7 @@ class Reference:
         self.breaks = np.zeros(1) if breaks is None else np.asarray(breaks, dtype=float)
         self.coeffs = np.zeros((1, 4, 2)) if coeffs is None else np.asarray(coeffs, dtype=float)
         self.corners = tuple(corners)  # times where y_r' jumps: the continuous reference restarts there
+        self.arrays = ReferenceArrays(self.kind, self.params, self.breaks, self.coeffs)
 
     def __call__(self, t: float):
         yr, dyr, ddyr = np.empty(2), np.empty(2), np.empty(2)
@@ -81,7 +93,7 @@ def validate(spec: dict) -> None:
     if kind == "step_ramp":
         corners = _numbers("reference.corners", spec.get("corners", list(STEP_RAMP_CORNERS)))
         _numbers("reference.slopes", spec.get("slopes", list(STEP_RAMP_SLOPES)), len(corners) + 1)
-        if any(b <= a for a, b in zip(corners, corners[1:])) or (corners and corners[0] <= 0):
+        if any(b <= a for a, b in itertools.pairwise(corners)) or (corners and corners[0] <= 0):
             raise ValueError(f"reference.corners: {corners!r} must be positive and increasing")
     if kind == "multisine":
         comps = spec.get("components")
@@ -93,7 +105,7 @@ def validate(spec: dict) -> None:
         raise ValueError(f"reference.path: expected a file name, got {spec.get('path')!r}")
 
 
-def build(spec: dict, base_dir: Path | None = None) -> Reference:
+def build(spec: dict, base_dir: str | Path | None = None) -> Reference:
     """A Reference from its scenario table (refused with a ValueError naming the field if bad)."""
     validate(spec)
     kind = spec["kind"]
@@ -131,6 +143,12 @@ def table_reference(path: Path) -> Reference:
     spline = CubicSpline(t, df[["y_r1", "y_r2"]].to_numpy(float), bc_type="not-a-knot")
     # scipy's c[k, j] multiplies (t - x_j)^(3-k); store as coeffs[j, k, joint]
     return Reference(TABLE, [t[0], t[-1]], breaks=spline.x, coeffs=np.transpose(spline.c, (1, 0, 2)))
+
+
+@hot
+def evaluate_at(ref, t, yr, dyr, ddyr):
+    """y_r, y_r', y_r'' at t of a ``ReferenceArrays``, into the three 2-vectors."""
+    evaluate(ref.kind, ref.params, ref.breaks, ref.coeffs, t, yr, dyr, ddyr)
 
 
 @hot

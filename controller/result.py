@@ -8,20 +8,24 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .status import Status
+
 UNITS = {"t": "s", "yr1": "rad", "yr2": "rad", "dyr1": "rad/s", "dyr2": "rad/s", "theta1": "rad", "theta2": "rad",
          "omega1": "rad/s", "omega2": "rad/s", "e1": "rad", "e2": "rad", "b_lo1": "rad", "b_hi1": "rad",
          "b_lo2": "rad", "b_hi2": "rad", "eps1": "1", "eps2": "1", "z1": "1", "z2": "1", "s1": "1/s", "s2": "1/s",
          "mu": "1/s", "violated1": "1", "violated2": "1", "u1": "N.m", "u2": "N.m", "d1": "N.m", "d2": "N.m"}
-STATUSES = ("ok", "tube_violated", "diverged", "failed")
 
 
 class Result:
-    """Time series (decimated by ``sim.record_every``), ``status`` in STATUSES with a ``message``,
-    the resolved ``scenario``, and ``metrics()`` computed on every control step."""
+    """Time series (decimated by ``sim.record_every``), a ``Status`` with a one-line ``message``,
+    the resolved ``scenario``, ``metrics()`` computed on every control step, and (continuous
+    path) the integrator's statistics in ``solver``."""
 
-    def __init__(self, series: pd.DataFrame, status: str, message: str, scenario, metrics: dict, method: str):
-        self.series, self.status, self.message = series, status, message
+    def __init__(self, series: pd.DataFrame, status: Status | str, message: str, scenario, metrics: dict,
+                 method: str, solver: dict | None = None):
+        self.series, self.status, self.message = series, Status(status), message
         self.scenario, self._metrics, self.method = scenario, metrics, method
+        self.solver = dict(solver or {})
 
     @property
     def time(self) -> np.ndarray:
@@ -29,7 +33,7 @@ class Result:
 
     @property
     def success(self) -> bool:
-        return self.status in ("ok", "tube_violated")
+        return self.status.completed
 
     def metrics(self) -> dict:
         return dict(self._metrics)
@@ -38,7 +42,7 @@ class Result:
         return self.series.copy()
 
     def __repr__(self) -> str:
-        return f"Result({self.scenario.name!r}, status={self.status!r}, {len(self.series)} samples: {self.message})"
+        return f"Result({self.scenario.name!r}, status={str(self.status)!r}, {len(self.series)} samples: {self.message})"
 
     def to_parquet(self, path) -> None:
         import pyarrow as pa
@@ -47,19 +51,23 @@ class Result:
         meta = {b"crtube.units": json.dumps({c: UNITS.get(c, "1") for c in self.series.columns}).encode(),
                 b"crtube.status": self.status.encode(), b"crtube.message": self.message.encode(),
                 b"crtube.scenario": json.dumps(self.scenario.to_dict()).encode(),
-                b"crtube.metrics": json.dumps(self._metrics).encode(), b"crtube.method": self.method.encode()}
+                b"crtube.metrics": json.dumps(self._metrics).encode(), b"crtube.method": self.method.encode(),
+                b"crtube.solver": json.dumps(self.solver).encode(),
+                b"crtube.base_dir": json.dumps(self.scenario.base_dir).encode()}
         pq.write_table(table.replace_schema_metadata({**(table.schema.metadata or {}), **meta}), path)
 
     @classmethod
-    def from_parquet(cls, path) -> "Result":
+    def from_parquet(cls, path) -> Result:
         import pyarrow.parquet as pq
 
         from .scenario import Scenario
         table = pq.read_table(path)
         meta = table.schema.metadata
-        sc = Scenario.from_dict(json.loads(meta[b"crtube.scenario"]))
+        sc = Scenario.from_dict(json.loads(meta[b"crtube.scenario"]),
+                                base_dir=json.loads(meta.get(b"crtube.base_dir", b"null")))
         return cls(table.to_pandas(), meta[b"crtube.status"].decode(), meta[b"crtube.message"].decode(), sc,
-                   json.loads(meta[b"crtube.metrics"]), meta[b"crtube.method"].decode())
+                   json.loads(meta[b"crtube.metrics"]), meta[b"crtube.method"].decode(),
+                   json.loads(meta.get(b"crtube.solver", b"{}")))
 
     @staticmethod
     def units(path) -> dict:

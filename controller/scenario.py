@@ -1,19 +1,25 @@
 """A scenario: everything one closed-loop run depends on, validated before any step runs.
 
-``Scenario.from_dict`` takes nested tables (as from TOML) and ``with_overrides`` takes
-``key.path=value`` settings; both refuse bad input with a ValueError naming the field.
+``Scenario.load`` reads a scenario file, ``Scenario.from_dict`` takes nested tables (as from
+TOML) and ``with_overrides`` takes ``key.path=value`` settings; all refuse bad input with a
+ValueError naming the field. ``set_field`` is the one dotted-path setter: ``--set`` and
+campaign axes both go through it.
 """
 
 from __future__ import annotations
 
 import copy
 import math
+import tomllib
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+from crtube.fmu import variables
 
 from . import law, nominal, references
+from .layouts import Param
 
 CONTROLLER_DEFAULTS: dict[str, Any] = {
     "law": "proposed", "boundary": "tube", "Tp": 0.25, "sigma": 1.0, "delta": 1.0, "mu_max": 1e3,
@@ -63,6 +69,33 @@ def _table(path: str, value) -> dict:
     return dict(value)
 
 
+def set_field(d: dict, path: str, value) -> None:
+    """Set the dotted ``path`` (controller.Tp) in the nested tables ``d``, making missing tables
+    on the way; a parent that is not a table is refused. Which fields exist is for
+    ``Scenario.from_dict`` to judge, so every caller gets the same errors."""
+    *parents, leaf = path.split(".")
+    if not leaf or any(not p for p in parents):
+        raise ValueError(f"{path!r}: not a key path such as controller.Tp")
+    node = d
+    for i, p in enumerate(parents):
+        child = node.setdefault(p, {})
+        if not isinstance(child, dict):
+            raise ValueError(f"{path}: {'.'.join(parents[:i + 1])} is not a table")
+        node = child
+    node[leaf] = copy.deepcopy(value)
+
+
+def parse_setting(item: str) -> tuple[str, Any]:
+    """``key.path=value`` with the value parsed as TOML (0.5, "funnel", [1, 2]) or a bare word."""
+    key, sep, raw = item.partition("=")
+    if not sep or "." not in key:
+        raise ValueError(f"--set {item!r}: expected section.key=value, e.g. controller.Tp=0.5")
+    try:
+        return key, tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        return key, raw  # a bare word such as funnel
+
+
 def _merge(path: str, defaults: dict, given: dict | None) -> dict:
     given = given or {}
     if not isinstance(given, dict):
@@ -84,22 +117,37 @@ class Scenario:
     initial: dict = field(default_factory=lambda: {"theta": [0.0, 0.0], "omega": [0.0, 0.0]})
     sim: dict = field(default_factory=lambda: dict(SIM_DEFAULTS))
     name: str = "scenario"
+    base_dir: str | None = None  # where a table reference's relative path starts; not part of the run
 
     @classmethod
-    def from_dict(cls, d: dict, name: str = "scenario") -> "Scenario":
+    def load(cls, path: str | Path) -> Scenario:
+        """A scenario file (TOML, the tables of ``from_dict``), named after the file; a table
+        reference's path is relative to the file."""
+        path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"scenario file: {path} does not exist")
+        try:
+            data = tomllib.loads(path.read_text())
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise ValueError(f"{path}: not valid TOML ({exc})") from None
+        return cls.from_dict(data, path.stem, base_dir=path.resolve().parent)
+
+    @classmethod
+    def from_dict(cls, d: dict, name: str = "scenario", base_dir: str | Path | None = None) -> Scenario:
+        if not isinstance(d, dict):
+            raise ValueError(f"scenario: expected a table, got {d!r}")
         known = {"reference", "controller", "plant", "mismatch", "model", "disturbances", "initial", "sim", "name"}
         unknown = sorted(set(d) - known)
         if unknown:
             raise ValueError(f"{unknown[0]}: unknown field (known: {', '.join(sorted(known))})")
-        if not isinstance(d, dict):
-            raise ValueError(f"scenario: expected a table, got {d!r}")
         s = cls(reference=_table("reference", d.get("reference", {"kind": "sine"})),
                 controller=_merge("controller", CONTROLLER_DEFAULTS, d.get("controller")),
                 plant=_table("plant", d.get("plant", {})), mismatch=_table("mismatch", d.get("mismatch", {})),
                 model=_table("model", d.get("model", {})),
                 disturbances=_merge("disturbances", DISTURBANCE_DEFAULTS, d.get("disturbances")),
                 initial=_merge("initial", {"theta": [0.0, 0.0], "omega": [0.0, 0.0]}, d.get("initial")),
-                sim=_merge("sim", SIM_DEFAULTS, d.get("sim")), name=str(d.get("name", name)))
+                sim=_merge("sim", SIM_DEFAULTS, d.get("sim")), name=str(d.get("name", name)),
+                base_dir=None if base_dir is None else str(base_dir))
         s.validate()
         return s
 
@@ -108,26 +156,12 @@ class Scenario:
                 "plant": self.plant, "mismatch": self.mismatch, "model": self.model,
                 "disturbances": self.disturbances, "initial": self.initial, "sim": self.sim}
 
-    def with_overrides(self, settings: list[str]) -> "Scenario":
+    def with_overrides(self, settings: list[str]) -> Scenario:
         """Apply ``section.key=value`` settings (value parsed as TOML: 0.5, "funnel", [1, 2])."""
-        import tomllib
         d = copy.deepcopy(self.to_dict())
         for item in settings:
-            key, sep, raw = item.partition("=")
-            if not sep or "." not in key:
-                raise ValueError(f"--set {item!r}: expected section.key=value, e.g. controller.Tp=0.5")
-            try:
-                value = tomllib.loads(f"v = {raw}")["v"]
-            except tomllib.TOMLDecodeError:
-                value = raw  # a bare word such as funnel
-            *parents, leaf = key.split(".")
-            node = d
-            for p in parents:
-                if p not in node or not isinstance(node[p], dict):
-                    raise ValueError(f"{key}: unknown field")
-                node = node[p]
-            node[leaf] = value
-        return Scenario.from_dict(d, self.name)
+            set_field(d, *parse_setting(item))
+        return Scenario.from_dict(d, self.name, self.base_dir)
 
     # ---- validation ----------------------------------------------------------------------
 
@@ -194,22 +228,19 @@ class Scenario:
             if key not in MISMATCH_KEYS:
                 raise ValueError(f"mismatch.{key}: unknown field (known: {', '.join(MISMATCH_KEYS)})")
             _check_number(f"mismatch.{key}", value, positive=True)
+        # the FMU's own bounds, from its variable table: refused here, before the FMU sees them
         for section, params in (("plant", self.plant_parameters()), ("model", self.model_parameters())):
-            for key in ("l1", "l2", "m1", "m2", "E", "I"):
-                if not params[key] > 0:
-                    raise ValueError(f"{section}.{key}: {params[key]!r} must be > 0")
-            for key in ("J1", "J2", "b1", "b2"):
-                if not params[key] >= 0:
-                    raise ValueError(f"{section}.{key}: {params[key]!r} must be >= 0")
-            if params["mounting"] not in (0, 1, 2) or isinstance(params["mounting"], bool):
-                raise ValueError(f"{section}.mounting: {params['mounting']!r} is not 0, 1 or 2")
+            for key, value in params.items():
+                problem = variables.check_parameter(key, value)
+                if problem:
+                    raise ValueError(f"{section}.{key}: {value!r} {problem}")
         for key in ("theta", "omega"):
             v = self.initial[key]
             if not isinstance(v, list) or len(v) != 2:
                 raise ValueError(f"initial.{key}: expected [value_1, value_2]")
             for i, x in enumerate(v):
                 _check_number(f"initial.{key}[{i}]", x)
-        ref = references.build(self.reference, self.reference.get("_base_dir"))
+        ref = references.build(self.reference, self.base_dir)
         self._check_inside_tube(ref)
 
     def _check_inside_tube(self, ref) -> None:
@@ -226,7 +257,7 @@ class Scenario:
     # ---- resolved quantities ---------------------------------------------------------------
 
     def initial_error(self, ref=None) -> np.ndarray:
-        ref = ref or references.build(self.reference, self.reference.get("_base_dir"))
+        ref = ref or references.build(self.reference, self.base_dir)
         yr, _, _ = ref(0.0)
         return np.array(self.initial["theta"], dtype=float) - yr
 
@@ -240,6 +271,10 @@ class Scenario:
 
     def model_parameters(self) -> dict:
         return {**nominal.DEFAULTS, **self.plant, **self.model}
+
+    def model_vector(self) -> np.ndarray:
+        """The controller's nominal model parameters in the layout ``ModelParam``."""
+        return nominal.parameter_vector(self.model_parameters())
 
     def controller_vector(self, ref=None) -> np.ndarray:
         c = self.controller
@@ -258,7 +293,7 @@ class Scenario:
         else:
             q0 = c["q0"] if isinstance(c["q0"], list) else [c["q0"]] * 2
         values.update(q0_1=q0[0], q0_2=q0[1], sign_1=sign[0], sign_2=sign[1])
-        return np.array([float(values[k]) for k in law.PARAMS])
+        return np.array([float(values[p.name]) for p in Param])
 
 
 def paper_case(case: int) -> Scenario:
@@ -267,7 +302,7 @@ def paper_case(case: int) -> Scenario:
         return Scenario.from_dict({"reference": {"kind": "sine", "offset": [0.2, 0.3], "amplitude": 1.0,
                                                  "omega": 2.0}}, "paper1")
     if case in (2, 3):
-        d = {"reference": {"kind": "step_ramp", "offset": [0.2, 0.3]}}
+        d: dict[str, Any] = {"reference": {"kind": "step_ramp", "offset": [0.2, 0.3]}}
         if case == 3:
             d["controller"] = {"Tp": 0.5, "Tc": 0.5}
         return Scenario.from_dict(d, f"paper{case}")

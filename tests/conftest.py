@@ -5,13 +5,16 @@ from __future__ import annotations
 import ctypes
 
 import pytest
-from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
-                       fmi2CallbackLoggerTYPE)
-from fmpy.fmi1 import printLogMessage
-from fmpy.logging import addLoggerProxy
-
 from crtube.fmu import instantiate, value_references
 from crtube.fmu.loader import set_values
+from fmpy.fmi1 import printLogMessage
+from fmpy.fmi2 import (
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+)
+from fmpy.logging import addLoggerProxy
 
 _libc = ctypes.CDLL(None)
 _libc.calloc.restype = ctypes.c_void_p

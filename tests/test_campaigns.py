@@ -15,13 +15,12 @@ import numpy as np
 import pandas as pd
 import pytest
 from click.testing import CliRunner
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-
 from crtube.campaigns import executor, identity, load, parse, plan, run
 from crtube.campaigns.store import TIMING_COLUMNS
 from crtube.campaigns.task import Task
 from crtube.cli.main import cli
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -141,6 +140,7 @@ def small_reference(tmp_path_factory):
     return numeric(out.runs), series(tmp / "out")
 
 
+@pytest.mark.campaign
 def test_two_workers_give_bitwise_the_same_dataset(tmp_path, small_reference):
     c = load(write(tmp_path, SMALL))
     out = run(c, tmp_path / "out", workers=2)
@@ -152,6 +152,7 @@ def test_two_workers_give_bitwise_the_same_dataset(tmp_path, small_reference):
     assert out.runs["worker_pid"].nunique() == 2
 
 
+@pytest.mark.campaign
 def test_dask_local_cluster_gives_bitwise_the_same_dataset(tmp_path, small_reference):
     pytest.importorskip("dask.distributed")
     c = load(write(tmp_path, SMALL))
@@ -165,6 +166,7 @@ RESUMABLE = SMALL.replace('"sim.seed" = [0, 1]', '"sim.seed" = { range = [0, 9, 
                                                                                                  "duration = 1.0")
 
 
+@pytest.mark.campaign
 def test_resume_after_kill_9_of_the_coordinator_equals_an_uninterrupted_run(tmp_path):
     """40 runs: the coordinator and its worker are killed after the third is journaled."""
     path = write(tmp_path, RESUMABLE)
@@ -197,6 +199,7 @@ def _tasks(n=3, duration=0.2):
     return [Task(r.index, identity.run_id(r.scenario), r.scenario, False) for r in c.runs]
 
 
+@pytest.mark.campaign
 def test_a_killed_worker_costs_one_retried_run():
     tasks = _tasks(4)
     killed = []
@@ -212,6 +215,7 @@ def test_a_killed_worker_costs_one_retried_run():
     assert all(o["status"] == "ok" for o in outcomes)
 
 
+@pytest.mark.campaign
 def test_a_run_that_kills_two_workers_is_recorded_as_failed():
     tasks = _tasks(3)
 
@@ -224,15 +228,26 @@ def test_a_run_that_kills_two_workers_is_recorded_as_failed():
     assert outcomes[0]["status"] == outcomes[1]["status"] == "ok"
 
 
+@pytest.mark.campaign
 def test_a_run_over_the_timeout_is_stopped_and_recorded(tmp_path):
     text = '[campaign]\ntimeout = 1.0\n[base.sim]\nduration = 60.0\nh = 1e-5\nmethod = "fmpy"\n'
     out = tmp_path / "out"
     result = CliRunner().invoke(cli, ["campaign", "run", str(write(tmp_path, text)), "--out", str(out)])
     assert result.exit_code == 1, result.output
     runs = pd.read_parquet(out / "runs.parquet")
-    assert runs.status.tolist() == ["timeout"] and "per-run timeout of 1 s" in runs.message[0]
+    assert runs.status.tolist() == ["timeout"] and "time budget ran out (1 s)" in runs.message[0]
 
 
+@pytest.mark.campaign
+def test_a_fresh_workers_compilation_does_not_count_against_the_timeout(tmp_path, monkeypatch):
+    """Workers with an empty compiled-code cache compile for seconds before their first loop."""
+    monkeypatch.setenv("CRTUBE_CACHE_DIR", str(tmp_path / "cache"))
+    text = '[campaign]\ntimeout = 2.0\n[base.sim]\nduration = 0.05\n[grid]\n"sim.seed" = [0, 1, 2, 3]\n'
+    out = run(load(write(tmp_path, text)), tmp_path / "out", workers=2)
+    assert out.counts == {"ok": 4}, out.runs[["status", "message"]]
+
+
+@pytest.mark.campaign
 def test_failed_runs_are_recorded_and_retried_on_request(tmp_path):
     text = ('[base.sim]\nduration = 0.2\n[grid]\n"disturbances.steps" = [[], [[1, 0.1, 1e4]]]\n'
             '[base.disturbances]\nu_max = 1.0\n')
@@ -243,6 +258,7 @@ def test_failed_runs_are_recorded_and_retried_on_request(tmp_path):
     assert again.exit_code == 1 and "(1 already recorded)" in again.output
 
 
+@pytest.mark.campaign
 def test_an_output_folder_of_another_campaign_is_refused(tmp_path, small_reference):
     out = tmp_path / "out"
     run(load(write(tmp_path, '[base.sim]\nduration = 0.1\n')), out, workers=1)
@@ -250,6 +266,7 @@ def test_an_output_folder_of_another_campaign_is_refused(tmp_path, small_referen
     assert result.exit_code == 2 and "holds another campaign" in result.output
 
 
+@pytest.mark.campaign
 def test_plan_status_and_report(tmp_path, small_reference):
     path = write(tmp_path, SMALL)
     shown = CliRunner().invoke(cli, ["campaign", "plan", str(path)])
@@ -267,11 +284,12 @@ def test_plan_status_and_report(tmp_path, small_reference):
 
 def _documented(section: str):
     text = (ROOT / "docs" / "results.md").read_text().split(f"## {section}", 1)[1].split("\n## ", 1)[0]
-    names = set(re.findall(r"^\| `([^`]+)` \|", text, re.M))
-    patterns = [re.compile(p) for p in re.findall(r"^\| pattern `([^`]+)` \|", text, re.M)]
+    names = set(re.findall(r"^\| `([^`]+)` \|", text, re.MULTILINE))
+    patterns = [re.compile(p) for p in re.findall(r"^\| pattern `([^`]+)` \|", text, re.MULTILINE)]
     return names, patterns
 
 
+@pytest.mark.campaign
 @pytest.mark.parametrize("section", ["runs.parquet", "timeseries"])
 def test_the_written_schema_is_the_documented_one(section, small_reference):
     names, patterns = _documented(section)
@@ -284,6 +302,7 @@ def test_the_written_schema_is_the_documented_one(section, small_reference):
     assert undocumented == set()
 
 
+@pytest.mark.campaign
 def test_convergence_campaign_reports_first_order_against_the_continuous_run(tmp_path):
     text = (ROOT / "campaigns" / "convergence.toml").read_text().replace("[base]", "[base.sim]\nduration = 1.0\n\n[base]")
     out = tmp_path / "out"
@@ -295,7 +314,7 @@ def test_convergence_campaign_reports_first_order_against_the_continuous_run(tmp
     d = r.table["max_dtheta_vs_continuous"].dropna()
     h = np.array([idx[1] for idx in d.index])
     ratio = d.to_numpy() / h  # first order: the error over h is the same for every h (7.8 over the first second)
-    assert ratio.max() / ratio.min() < 1.1 and np.all((ratio > 5) & (ratio < 10)), dict(zip(h, ratio))
+    assert ratio.max() / ratio.min() < 1.1 and np.all((ratio > 5) & (ratio < 10)), dict(zip(h, ratio, strict=True))
 
 
 def test_shipped_campaigns_expand():

@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-
 from crtube.controller import Result, law, nominal, paper_case, simulate
 
 
@@ -110,7 +109,7 @@ def test_error_transformation_derivatives_match_finite_differences():
         return law.transform(b_lo + eps * w, db_lo + deps * w + eps * dw, b_lo, db_lo, ddb_lo, w, dw, ddw, 1e-6)
 
     for t in (0.02, 0.08, 0.15):
-        eps, z, dz, r, dr, om, dom = parts(t)
+        eps, _, dz, _, dr, _, dom = parts(t)
         assert 0 < eps < 1
         assert dz == pytest.approx(_fd(lambda s: parts(s)[1], t), rel=1e-6)
         assert dr == pytest.approx(_fd(lambda s: parts(s)[3], t), rel=1e-6)
@@ -192,7 +191,7 @@ def test_reference_derivatives_match_finite_differences(spec):
     from crtube.controller import references
     ref = references.build(spec)
     for t in (0.13, 0.5, 0.77, 3.3):
-        y, dy, ddy = ref(t)
+        _, dy, ddy = ref(t)
         fd1 = (ref(t + 1e-6)[0] - ref(t - 1e-6)[0]) / 2e-6
         fd2 = (ref(t + 1e-6)[1] - ref(t - 1e-6)[1]) / 2e-6
         np.testing.assert_allclose(dy, fd1, rtol=1e-6, atol=1e-8)
@@ -206,7 +205,6 @@ def test_table_reference_reproduces_the_sine(tmp_path):
                                                                                           index=False)
     (tmp_path / "scenario.toml").write_text('[reference]\nkind = "table"\npath = "ref.csv"\n[sim]\nduration = 1.0\n')
     from click.testing import CliRunner
-
     from crtube.cli.main import cli
     out = CliRunner().invoke(cli, ["simulate", str(tmp_path / "scenario.toml"), "--metrics", "-"])
     assert out.exit_code == 0, out.output
@@ -271,7 +269,6 @@ def test_cli_simulate(tmp_path):
     import json
 
     from click.testing import CliRunner
-
     from crtube.cli.main import cli
     out = CliRunner().invoke(cli, ["simulate", "--case", "paper1", "--set", "sim.duration=0.3", "--metrics", "-",
                                    "--out", str(tmp_path / "r.parquet"), "--plot", str(tmp_path / "r.png")])

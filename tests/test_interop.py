@@ -8,13 +8,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave
-from fmpy.validation import validate_fmu
-
 from crtube.controller import paper_case, simulate
 from crtube.controller.fmu_export import export_controller
 from crtube.fmu import loader
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+from fmpy.validation import validate_fmu
 
 H = 1e-5
 STATES = ("theta1", "theta2", "omega1", "omega2")
@@ -222,7 +221,7 @@ def test_the_fmpy_recipe_in_the_docs_runs(tmp_path):
     import sys
     root = Path(__file__).resolve().parents[1]
     proc = subprocess.run([sys.executable, str(root / "docs" / "scripts" / "fmpy_master.py"), str(tmp_path)],
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, text=True, timeout=300, check=False)
     assert proc.returncode == 0, proc.stderr[-2000:]
     worst = float(proc.stdout.rsplit(":", 1)[1])
     assert worst <= 1e-9, proc.stdout

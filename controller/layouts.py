@@ -1,0 +1,168 @@
+"""The named layouts of the vectors the compiled loop passes around.
+
+numba compiles an ``IntEnum`` member to the integer it stands for, so ``cp[Param.Tp]`` costs
+what ``cp[2]`` costs while every reader (and ruff, and the type checker) sees the name. Each
+layout is written out once here; everything else indexes through it.
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum
+
+
+class Law(IntEnum):
+    """Control laws; the ablations keep the paper's law and remove one ingredient each."""
+    proposed = 0
+    no_rl = 1
+    const_mu = 2
+    no_tube = 3
+    computed_torque_pd = 4
+    pt_smc = 5
+
+
+class Boundary(IntEnum):
+    """The paper's monotone tube, or the exponential funnel of classic PPC."""
+    tube = 0
+    funnel = 1
+
+
+class Param(IntEnum):
+    """The controller's parameter vector: scenario ``controller.*`` fields, resolved."""
+    law = 0
+    boundary = 1
+    Tp = 2
+    sigma = 3
+    delta = 4
+    mu_max = 5
+    mu_const = 6
+    gamma_a = 7
+    gamma_c = 8
+    Gamma_a = 9
+    Gamma_c = 10
+    rho = 11
+    neurons = 12
+    s_scale = 13
+    q0_1 = 14
+    q0_2 = 15
+    q_inf = 16
+    alpha = 17
+    Tc = 18
+    lambda_lo = 19
+    lambda_hi = 20
+    eps_min = 21
+    sign_1 = 22
+    sign_2 = 23
+    funnel_a = 24
+    kp = 25
+    kd = 26
+    smc_lambda = 27
+    smc_T = 28
+    smc_p = 29
+    smc_k = 30
+    smc_phi = 31
+
+
+class Monitor(IntEnum):
+    """What a control step reports besides its torques (recorded, and judged by the metrics)."""
+    e1 = 0
+    e2 = 1
+    b_lo1 = 2
+    b_hi1 = 3
+    b_lo2 = 4
+    b_hi2 = 5
+    eps1 = 6
+    eps2 = 7
+    z1 = 8
+    z2 = 9
+    s1 = 10
+    s2 = 11
+    mu = 12
+    violated1 = 13
+    violated2 = 14
+
+
+class Memory(IntEnum):
+    """What a law keeps from one step to the next, as one flat vector.
+
+    Fixed fields come before ``WEIGHTS``; from there the actor weights W_a (neurons x 2, row
+    k = neuron, column = joint) and then the critic weights W_c. A law that remembers more (an
+    observer's estimate) adds fields here and moves ``WEIGHTS``; no signature changes."""
+    WEIGHTS = 0
+
+
+def memory_size(neurons: int) -> int:
+    return Memory.WEIGHTS + 4 * neurons
+
+
+class ModelParam(IntEnum):
+    """The nominal model's parameter vector: the plant FMU's physical parameters, in the order
+    of crtube.fmu.variables.PLANT_PARAMETERS (a test holds the two together)."""
+    l1 = 0
+    l2 = 1
+    m1 = 2
+    m2 = 3
+    E = 4
+    I = 5
+    J1 = 6
+    J2 = 7
+    g = 8
+    b1 = 9
+    b2 = 10
+    mounting = 11
+
+
+class JointSlot(IntEnum):
+    """Per-joint slots of the metrics accumulator; joint i's block starts at i * len(JointSlot)."""
+    iae = 0
+    ise = 1
+    itae = 2
+    last_out_abs = 3
+    last_out_rel = 4
+    overshoot = 5
+    violation_samples = 6
+    violation_depth = 7
+    min_margin = 8
+    steady_max_abs_e = 9
+    final_abs_e = 10
+
+
+JOINT_SLOTS = len(JointSlot)
+
+
+class GlobalSlot(IntEnum):
+    """Slots of the metrics accumulator after both joints' blocks."""
+    int_u2 = 2 * JOINT_SLOTS
+    int_abs_u = 2 * JOINT_SLOTS + 1
+    max_abs_u = 2 * JOINT_SLOTS + 2
+    tv_u = 2 * JOINT_SLOTS + 3
+    prev_u1 = 2 * JOINT_SLOTS + 4
+    prev_u2 = 2 * JOINT_SLOTS + 5
+    have_prev = 2 * JOINT_SLOTS + 6
+    t_end = 2 * JOINT_SLOTS + 7
+
+
+ACCUMULATOR_SIZE = 2 * JOINT_SLOTS + len(GlobalSlot)
+
+
+class Signal(IntEnum):
+    """Leading columns of a run's record; the monitor, the torques and the weights follow."""
+    t = 0
+    yr1 = 1
+    yr2 = 2
+    dyr1 = 3
+    dyr2 = 4
+    theta1 = 5
+    theta2 = 6
+    omega1 = 7
+    omega2 = 8
+
+
+REC_MONITOR = len(Signal)
+REC_FORCES = REC_MONITOR + len(Monitor)  # u1, u2, d1, d2
+REC_WEIGHTS = REC_FORCES + 4
+FORCE_COLUMNS = ("u1", "u2", "d1", "d2")
+
+
+def record_columns(neurons: int) -> tuple[str, ...]:
+    weights = tuple(f"{name}_{k}_{i}" for name in ("Wa", "Wc") for k in range(neurons) for i in (1, 2))
+    return (*Signal.__members__, *Monitor.__members__, *FORCE_COLUMNS, *weights)

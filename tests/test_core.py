@@ -1,0 +1,188 @@
+"""The core's single mechanisms: named layouts, one status mapping on every path, one scenario
+loader and dotted-path setter, and compiled code cached per build."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+from crtube.campaigns import parse
+from crtube.cli.main import cli
+from crtube.controller import Result, Scenario, law, paper_case, scenario
+from crtube.controller.engine import Prepared
+from crtube.controller.layouts import ModelParam, Param, record_columns
+from crtube.controller.simulate import run
+from crtube.controller.status import Status
+from crtube.fmu import variables
+
+import crtube
+from crtube.checksum import package_dirs
+
+METHODS = ("fast", "fmpy", "continuous")
+
+
+# ---- layouts --------------------------------------------------------------------------------
+
+def test_the_model_layout_is_the_fmus_parameter_table():
+    assert [p.name for p in ModelParam] == [v.name for v in variables.PLANT_PARAMETERS]
+    assert list(ModelParam) == list(range(len(ModelParam)))
+
+
+def test_the_parameter_layout_holds_every_controller_field():
+    resolved = {"law", "boundary", "q0_1", "q0_2", "sign_1", "sign_2"}  # fields made from others
+    fields = set(scenario.CONTROLLER_DEFAULTS) - {"q0"}
+    assert set(Param.__members__) == fields | resolved
+    assert list(Param) == list(range(len(Param)))
+    cp = paper_case(3).controller_vector()
+    assert cp[Param.Tp] == 0.5 and cp[Param.Tc] == 0.5 and cp[Param.law] == law.Law.proposed
+
+
+def test_record_columns_follow_the_layouts():
+    cols = record_columns(2)
+    assert cols[:9] == ("t", "yr1", "yr2", "dyr1", "dyr2", "theta1", "theta2", "omega1", "omega2")
+    assert cols[9:9 + len(law.MONITOR)] == law.MONITOR
+    assert cols[-8:] == ("Wa_0_1", "Wa_0_2", "Wa_1_1", "Wa_1_2", "Wc_0_1", "Wc_0_2", "Wc_1_1", "Wc_1_2")
+
+
+# ---- one fault, one status, on every path ---------------------------------------------------
+
+def _prepared(settings: list[str], steps=None) -> Prepared:
+    prep = Prepared(paper_case(1).with_overrides(["sim.duration=0.2", "sim.h=1e-4", *settings]))
+    if steps is not None:
+        # a programmatic caller can hand the loop what no scenario file passes: a NaN torque
+        prep.dist = prep.dist._replace(steps=np.array(steps, dtype=float))
+    return prep
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_a_state_that_runs_away_is_diverged_on_every_path(method):
+    r = run(_prepared(["disturbances.steps=[[1, 0.1, 1e4]]", "disturbances.u_max=1.0"]), method)
+    assert r.status == Status.diverged and "diverged at t = 0.1" in r.message, r.message
+    assert not r.status.completed and "\n" not in r.message
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_an_input_the_fmu_refuses_is_failed_on_every_path(method):
+    r = run(_prepared([], steps=[[2, 0.05, np.nan]]), method)
+    assert r.status == Status.failed and "the plant FMU returned an error at t = 0.05" in r.message, r.message
+    assert np.isfinite(r.to_pandas()[["u1", "u2"]]).all().all()
+
+
+def test_the_cli_exit_code_follows_the_status(tmp_path):
+    ok = CliRunner().invoke(cli, ["simulate", "--case", "paper1", "--set", "sim.duration=0.01"])
+    bad = CliRunner().invoke(cli, ["simulate", "--case", "paper1", "--set", "sim.duration=0.2", "--set",
+                                   "disturbances.steps=[[1, 0.1, 1e4]]", "--set", "disturbances.u_max=1.0"])
+    assert ok.exit_code == 0 and "crtube: ok:" in ok.output
+    assert bad.exit_code == 1 and "crtube: diverged:" in bad.output
+
+
+# ---- one scenario loader, one dotted-path setter --------------------------------------------
+
+def test_a_scenario_file_with_a_table_reference_survives_out(tmp_path):
+    t = np.linspace(0.0, 0.05, 11)
+    pd.DataFrame({"t": t, "y_r1": 0.2 + 0.1 * t, "y_r2": 0.3 - 0.1 * t}).to_csv(tmp_path / "ref.csv", index=False)
+    (tmp_path / "s.toml").write_text('reference = { kind = "table", path = "ref.csv" }\n[sim]\nduration = 0.02\n')
+    out = tmp_path / "r.parquet"
+    res = CliRunner().invoke(cli, ["simulate", str(tmp_path / "s.toml"), "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    back = Result.from_parquet(out)
+    assert back.scenario.name == "s" and Path(back.scenario.base_dir) == tmp_path.resolve()
+    assert back.scenario == Scenario.load(tmp_path / "s.toml")
+
+
+def test_set_and_campaign_axes_share_one_setter_and_its_errors(tmp_path):
+    with pytest.raises(ValueError, match=r"^controller\.Tp\.x: controller\.Tp is not a table"):
+        paper_case(1).with_overrides(["controller.Tp.x=1"])
+    with pytest.raises(ValueError, match=r"^controller\.Tp\.x: controller\.Tp is not a table"):
+        parse({"base": {"controller": {"Tp": 0.3}}, "grid": {"controller.Tp.x": [1]}})
+    with pytest.raises(ValueError, match=r"^controller\.nope: unknown field"):
+        paper_case(1).with_overrides(["controller.nope=1"])
+    with pytest.raises(ValueError, match=r"controller\.nope: unknown field"):
+        parse({"grid": {"controller.nope": [1]}})
+    # the same setting reaches the same scenario either way
+    a = paper_case(1).with_overrides(["disturbances.u_max=2.5"])
+    b = parse({"base": {"reference": paper_case(1).reference}, "grid": {"disturbances.u_max": [2.5]}}).runs[0].scenario
+    assert a.disturbances == b.disturbances
+
+
+def test_plant_bounds_come_from_the_fmus_table():
+    for name, bad in (("l1", 0.0), ("J2", -1e-9), ("mounting", 3), ("E", -2.1e11)):
+        problem = variables.check_parameter(name, bad)
+        assert problem
+        with pytest.raises(ValueError, match=rf"^plant\.{name}: .* {problem}"):
+            Scenario.from_dict({"plant": {name: bad}})
+
+
+# ---- packaging ------------------------------------------------------------------------------
+
+def test_crtube_and_its_subpackages_come_from_one_install():
+    here = Path(crtube.__file__).resolve().parent
+    dirs = package_dirs()
+    assert dirs[0] == here
+    assert all(d.parent == here or d.parent == here.parent for d in dirs[1:]), dirs
+    assert not hasattr(crtube, "setup")
+
+
+# ---- compiled once --------------------------------------------------------------------------
+
+_PROBE = textwrap.dedent("""
+    import json, sys
+    from crtube.controller import Controller, engine, law, paper_case, simulate
+    if sys.argv[1] == "loop":
+        simulate(paper_case(1), duration=0.001)
+        f = engine.loop
+    else:
+        f = law.control
+    u = Controller(paper_case(1)).step(0.01, [0.25, 0.2], [0.1, -0.1], [0.2, 0.3], [2.0, 2.0], [0.0, 0.0], 1e-5)
+    print(json.dumps({"u": list(u), "misses": sum(f.stats.cache_misses.values()),
+                      "hits": sum(f.stats.cache_hits.values())}))
+    """)
+
+
+def _probe(cache: Path, what: str, pythonpath: Path | None = None) -> dict:
+    env = {**os.environ, "CRTUBE_CACHE_DIR": str(cache)}
+    if pythonpath:
+        env["PYTHONPATH"] = str(pythonpath)
+    # run outside the checkout: Python puts its working directory first on sys.path
+    out = subprocess.run([sys.executable, "-c", _PROBE, what], env=env, capture_output=True, text=True, check=True,
+                         cwd=cache.parent)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.slow
+def test_a_second_process_loads_the_compiled_loop_instead_of_compiling(tmp_path):
+    first, second = _probe(tmp_path, "loop"), _probe(tmp_path, "loop")
+    assert first["misses"] == 1 and first["hits"] == 0
+    assert second["misses"] == 0 and second["hits"] == 1
+    assert first["u"] == second["u"]
+
+
+@pytest.mark.slow
+def test_an_edit_to_a_called_function_in_another_file_is_compiled_anew(tmp_path):
+    """law.control calls nominal.drift from another file: numba alone would load the stale
+    law.control from its cache; the cache keyed by the code checksum does not."""
+    site = tmp_path / "site"
+    root = site / "crtube"
+    dirs = package_dirs()
+    shutil.copytree(dirs[0], root, ignore=shutil.ignore_patterns("__pycache__"))
+    for name, d in zip(("fmu", "controller", "campaigns", "cli"), dirs[1:], strict=True):
+        shutil.copytree(d, root / name, ignore=shutil.ignore_patterns("__pycache__", "build"))
+    cache = tmp_path / "cache"
+    before = _probe(cache, "law", site)
+    nominal = root / "controller" / "nominal.py"
+    text = nominal.read_text()
+    old = "return (M22 * r1 - M12 * r2) / det"
+    assert old in text
+    nominal.write_text(text.replace(old, "return 2.0 * (M22 * r1 - M12 * r2) / det"))
+    after = _probe(cache, "law", site)
+    assert after["u"] != before["u"]
+    assert len(list((cache / "numba").iterdir())) == 2
