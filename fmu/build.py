@@ -9,8 +9,8 @@ install time (so it depends on the standard library and fmpy only) and by ``crtu
 from __future__ import annotations
 
 import hashlib
-import re
 import os
+import re
 import shlex
 import shutil
 import subprocess
@@ -73,7 +73,10 @@ def _version() -> str:
     init = HERE.parent / "__init__.py"  # installed: crtube/fmu/ sits in crtube/
     if not init.is_file():
         init = HERE.parent / "crtube" / "__init__.py"  # source tree: fmu/ beside crtube/
-    return re.search(r'^__version__ = "([^"]+)"', init.read_text(), re.M).group(1)
+    found = re.search(r'^__version__ = "([^"]+)"', init.read_text(), re.MULTILINE)
+    if found is None:
+        raise BuildError(f"crtube: no __version__ in {init}")
+    return found.group(1)
 
 
 def _c_double(x: float) -> str:
@@ -115,7 +118,7 @@ def generate_header(guid: str) -> str:
               "static const char *const CRT_INTEGER_NAME[CRT_N_INTEGER] = {"
               + ", ".join(f'"{v.name}"' for v in ints) + "};",
               "static const double CRT_STATE_NOMINAL[4] = {"
-              + ", ".join(_c_double(V.by_name(s).nominal) for s in V.STATES) + "};", "",
+              + ", ".join(_c_double(V.by_name(s).nominal or 1.0) for s in V.STATES) + "};", "",
               "/* Bounds of the parameters; the text is what a value outside them is told. */",
               "typedef struct {", "    unsigned vr;", "    double min, max;",
               "    unsigned char min_exclusive, max_exclusive;", "    const char *problem;", "} CrtBound;",
@@ -180,7 +183,7 @@ def generate_model_description(guid: str, fmi_version: int = 2) -> str:
             attrs["initial"] = "exact"
         t = {}
         if v.kind in (V.STATE, V.INPUT, V.PARAMETER, V.TUNABLE):
-            t["start"] = str(int(v.start)) if v.integer else repr(float(v.start))
+            t["start"] = str(int(v.start or 0)) if v.integer else repr(float(v.start or 0.0))
         if v.unit:
             t["unit"] = v.unit
         if v.nominal is not None:
@@ -274,14 +277,14 @@ def build_fmu(out_dir: str | os.PathLike, *, fmi_version: int = 2, cc: list[str]
     header, xml = generate_header(guid), generate_model_description(guid, fmi_version)
     platform, suffix = binary_dir(fmi_version)
     sources = c_sources(fmi_version)
-    with tempfile.TemporaryDirectory(prefix="crtube-build-") as tmp:
-        tmp = Path(tmp)
+    with tempfile.TemporaryDirectory(prefix="crtube-build-") as tmp_name:
+        tmp = Path(tmp_name)
         (tmp / GENERATED_HEADER).write_text(header)
         lib = tmp / (V.MODEL_NAME + suffix)
         cmd = [*cc, *CFLAGS, f"-I{tmp}", f"-I{C_DIR}", f"-I{fmi_header_dir()}",
                *[str(C_DIR / f) for f in sources], "-o", str(lib), "-lm"]
         try:
-            proc = subprocess.run(cmd, capture_output=True, text=True)
+            proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
         except OSError as exc:
             raise BuildError(f"crtube: cannot run the C compiler {cc[0]!r}: {exc.strerror} (set CC)") from None
         if proc.returncode != 0:

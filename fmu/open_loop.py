@@ -35,7 +35,7 @@ def simulate_open_loop(stop_time: float = 1.0, *, step: float = 1e-3, tau=(0.0, 
         loader.set_values(fmu, start)
         fmu.setReal([vr["tau1"], vr["tau2"]], [float(tau[0]), float(tau[1])])
         fmu.exitInitializationMode()
-        n = int(round(stop_time / step))
+        n = round(stop_time / step)
         refs = [vr[name] for name in RECORDED]
         rows = np.empty((n + 1, len(RECORDED) + 1))
         rows[0] = [0.0, *fmu.getReal(refs)]

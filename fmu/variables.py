@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass
+from typing import Any
 
 MODEL_NAME = "ContinuumRobot"
 
@@ -79,8 +80,8 @@ class Variable:
         return self.max is None or (x < self.max if self.max_exclusive else x <= self.max)
 
 
-POSITIVE = {"min": 0.0, "min_exclusive": True}
-NON_NEGATIVE = {"min": 0.0}
+POSITIVE: dict[str, Any] = {"min": 0.0, "min_exclusive": True}
+NON_NEGATIVE: dict[str, Any] = {"min": 0.0}
 
 
 STATES = ("theta1", "theta2", "omega1", "omega2")
@@ -154,7 +155,7 @@ SOLVER_PARAMETERS: tuple[Variable, ...] = (by_name("max_step"),)
 
 def parameter_defaults() -> dict[str, float | int]:
     """Name -> default of each plant parameter (``int`` for ``mounting``)."""
-    return {v.name: int(v.start) if v.integer else float(v.start) for v in PLANT_PARAMETERS}
+    return {v.name: int(v.start or 0) if v.integer else float(v.start or 0.0) for v in PLANT_PARAMETERS}
 
 
 def check_parameter(name: str, value) -> str | None:

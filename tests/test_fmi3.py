@@ -13,12 +13,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from crtube.fmu import build, fmu_path, loader
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Slave
 from fmpy.validation import validate_fmu
-
-from crtube.fmu import build, fmu_path, loader
 
 STATES = ("theta1", "theta2", "omega1", "omega2")
 
@@ -50,7 +49,7 @@ def test_every_fmi3_function_is_exported(fmu3, tmp_path):
     lib = next((unzipped / "binaries").glob("*/ContinuumRobot.*"))
     nm = shutil.which("nm")
     if nm:
-        out = subprocess.run([nm, "-D", "--defined-only", str(lib)], capture_output=True, text=True).stdout
+        out = subprocess.run([nm, "-D", "--defined-only", str(lib)], capture_output=True, text=True, check=True).stdout
         assert {line.split()[-1] for line in out.splitlines() if " T " in line} == names
     else:
         import ctypes
@@ -103,8 +102,8 @@ def test_fmi3_cosimulation_gives_the_fmi2_trajectories(fmu3):
 
 
 def test_fmi3_model_exchange_gives_the_fmi2_trajectories(fmu3):
-    kw = dict(fmi_type="ModelExchange", stop_time=0.3, start_values={"theta1": 0.3, "omega2": -1.0},
-              output_interval=1e-3, relative_tolerance=1e-10, output=list(STATES))
+    kw = {"fmi_type": "ModelExchange", "stop_time": 0.3, "start_values": {"theta1": 0.3, "omega2": -1.0},
+          "output_interval": 1e-3, "relative_tolerance": 1e-10, "output": list(STATES)}
     a, b = simulate_fmu(str(fmu3), **kw), simulate_fmu(str(fmu_path()), **kw)
     for s in STATES:
         assert np.abs(a[s] - b[s]).max() <= 1e-12 * max(1.0, np.abs(b[s]).max())
@@ -149,7 +148,6 @@ def test_fmpy_rebuilds_the_fmi3_binary_from_its_build_description(fmu3, tmp_path
 
 def test_cli_builds_fmi3(tmp_path):
     from click.testing import CliRunner
-
     from crtube.cli.main import cli
     out = CliRunner().invoke(cli, ["fmu", "build", "--out", str(tmp_path), "--fmi-version", "3"])
     assert out.exit_code == 0, out.output

@@ -15,11 +15,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy.fmi1 import FMICallException
-from fmpy.validation import validate_fmu
-
 from crtube.fmu import build, fmu_path, instantiate, loader, model_description, unzip_dir
 from crtube.fmu import variables as V
+from fmpy.fmi1 import FMICallException
+from fmpy.validation import validate_fmu
 
 ROOT = Path(__file__).resolve().parents[1]
 FMI2_ERROR, FMI2_DISCARD = 3, 2
@@ -65,7 +64,8 @@ def test_binary_exports_exactly_the_fmi2_functions():
     assert missing == []
     nm = shutil.which("nm")
     if nm:  # beside a C compiler there is binutils; without it the presence check above stands alone
-        out = subprocess.run([nm, "-D", "--defined-only", str(lib_path)], capture_output=True, text=True).stdout
+        out = subprocess.run([nm, "-D", "--defined-only", str(lib_path)], capture_output=True, text=True,
+                             check=True).stdout
         exported = {line.split()[-1] for line in out.splitlines() if " T " in line}
         assert exported == names
 
@@ -529,7 +529,7 @@ def test_missing_compiler_is_one_line(tmp_path, monkeypatch):
         build.build_fmu(tmp_path)
     assert str(exc.value) == "crtube: no C compiler found (set CC)"
     proc = subprocess.run([sys.executable, str(ROOT / "fmu" / "build.py"), str(tmp_path)], capture_output=True,
-                          text=True, env={**__import__("os").environ, "CC": str(tmp_path / "no-such-cc")})
+                          text=True, check=False, env={**__import__("os").environ, "CC": str(tmp_path / "no-such-cc")})
     assert proc.returncode == 1
     assert proc.stderr == "crtube: no C compiler found (set CC)\n"
 
@@ -541,7 +541,7 @@ def test_pip_install_without_compiler_prints_one_line_and_no_traceback(tmp_path)
                                                              "*.egg-info", ".pytest_cache", ".hypothesis"))
     env = {**__import__("os").environ, "CC": "/nonexistent/cc"}
     proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-w", str(tmp_path / "wheels"),
-                           str(src)], capture_output=True, text=True, env=env)
+                           str(src)], capture_output=True, text=True, check=False, env=env)
     out = proc.stdout + proc.stderr
     assert proc.returncode != 0
     assert "crtube: no C compiler found (set CC)" in out
@@ -573,13 +573,12 @@ def test_loader_rebuilds_a_stale_fmu(tmp_path, monkeypatch, capsys):
 
 def test_cli_fmu_info_build_and_simulate(tmp_path):
     from click.testing import CliRunner
-
     from crtube.cli.main import cli
     runner = CliRunner()
     info = runner.invoke(cli, ["fmu", "info"])
     assert info.exit_code == 0, info.output
-    assert re.search(r"^theta1\s+1\s+output\s+continuous\s+0\s+rad", info.output, re.M)
-    assert re.search(r"^E\s+\d+\s+parameter\s+fixed\s+2.1e\+11\s+Pa", info.output, re.M)
+    assert re.search(r"^theta1\s+1\s+output\s+continuous\s+0\s+rad", info.output, re.MULTILINE)
+    assert re.search(r"^E\s+\d+\s+parameter\s+fixed\s+2.1e\+11\s+Pa", info.output, re.MULTILINE)
     built = runner.invoke(cli, ["fmu", "build", "--out", str(tmp_path)])
     assert built.exit_code == 0, built.output
     assert validate_fmu(str(tmp_path / build.FMU_NAME)) == []

@@ -11,7 +11,6 @@ import shutil
 import subprocess
 
 import pytest
-
 from crtube.fmu import build
 
 ITERATIONS = 20000
@@ -348,10 +347,10 @@ def test_fuzzed_fmu_states_are_refused_or_safe_under_sanitizers(fmi_version, tmp
            f"-DITERATIONS={ITERATIONS}", *(["-DFMI3"] if fmi_version == 3 else []), f"-I{tmp_path}", f"-I{build.C_DIR}",
            f"-I{build.fmi_header_dir()}", str(tmp_path / "driver.c"),
            *[str(build.C_DIR / f) for f in build.c_sources(fmi_version)], "-o", str(exe), "-lm"]
-    compiled = subprocess.run(cmd, capture_output=True, text=True)
+    compiled = subprocess.run(cmd, capture_output=True, text=True, check=False)
     assert compiled.returncode == 0, compiled.stderr
     env = {**os.environ, "ASAN_OPTIONS": "detect_leaks=1", "UBSAN_OPTIONS": "print_stacktrace=1"}
-    run = subprocess.run([str(exe)], capture_output=True, text=True, env=env, timeout=120)
+    run = subprocess.run([str(exe)], capture_output=True, text=True, env=env, timeout=120, check=False)
     assert "runtime error" not in run.stderr and "Sanitizer" not in run.stderr, run.stderr[-4000:]
     assert run.returncode == 0, run.stderr[-4000:]
     accepted, refused = map(int, re.fullmatch(r"accepted (\d+) refused (\d+)\n", run.stdout).groups())

@@ -16,9 +16,8 @@ import mpmath
 import numpy as np
 import pytest
 import sympy as sp
-from scipy.integrate import solve_ivp
-
 from crtube.fmu import variables as V
+from scipy.integrate import solve_ivp
 
 PARAM_NAMES = ("l1", "l2", "m1", "m2", "E", "I", "J1", "J2", "g", "b1", "b2")
 DEFAULTS = {v.name: v.start for v in V.VARIABLES if v.kind == V.PARAMETER}
@@ -30,7 +29,7 @@ mpmath.mp.dps = 150
 def reference(mounting: int):
     """(M, C, K) as mpmath functions of (th1, th2, om1, om2, *PARAM_NAMES), from kinematics and energies."""
     t1, t2, w1, w2 = sp.symbols("t1 t2 w1 w2", real=True)
-    l1, l2, m1, m2, E, I, J1, J2, g, b1, b2 = sp.symbols(" ".join(PARAM_NAMES), real=True)
+    l1, l2, m1, m2, E, I, J1, J2, g, _b1, _b2 = sp.symbols(" ".join(PARAM_NAMES), real=True)  # damping: not in M, C, K
 
     def local_tip(l, t):
         return sp.Matrix([l * (1 - sp.cos(t)) / t, l * sp.sin(t) / t])
@@ -148,7 +147,7 @@ def test_energy_is_conserved_unforced_undamped(plant, vr):
     assert np.any(np.diff(np.sign(sol.y[0])) != 0), "the run should pass through theta1 = 0"
     rhs = _me_rhs(fmu)
     energy = []
-    for t, x in zip(sol.t, sol.y.T):
+    for t, x in zip(sol.t, sol.y.T, strict=True):
         rhs(t, x)
         energy.append(sum(fmu.getReal([vr["E_kin"], vr["E_pot"]])))
     energy = np.array(energy)
@@ -183,9 +182,8 @@ def test_linearised_frequencies(plant, vr):
 
 def test_model_exchange_and_cosimulation_agree_under_piecewise_constant_input(plant, vr):
     """fmpy's CVode on the ME interface against our doStep (RK4), the same torque steps."""
-    from fmpy import simulate_fmu
-
     from crtube.fmu import fmu_path
+    from fmpy import simulate_fmu
     switches = [(0.0, 0.2, -0.1), (0.1, -0.3, 0.2), (0.25, 0.5, 0.0), (0.4, 0.0, 0.0)]
     rows = []
     for k, (t, a, b) in enumerate(switches):
