@@ -9,6 +9,7 @@ import click
 
 from crtube import __version__
 
+from . import report_command  # noqa: F401 -- registers `campaign report`
 from .campaign_commands import campaign
 from .fmu_commands import fmu
 from .simulate_command import simulate_cmd
