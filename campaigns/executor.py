@@ -14,6 +14,7 @@ from __future__ import annotations
 import collections
 import multiprocessing as mp
 import os
+import signal
 import time
 from multiprocessing.connection import wait
 
@@ -26,11 +27,33 @@ HUNG_GRACE = 60.0  # [s] beyond twice a run's budget: start-up, compilation, enc
 STARTUP_FAILURES = 3  # workers that die before reporting ready: the installation is broken
 
 
-def _worker_main(conn) -> None:
+PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:
+    """A worker must not outlive its coordinator (kill -9 of the coordinator included): Linux
+    sends it SIGKILL when the coordinator dies, and a closed pipe ends it between runs anyway."""
+    import ctypes
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    except (OSError, AttributeError):
+        pass
+    # Ctrl-C and SIGTERM are the coordinator's to handle: it stops the workers itself
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _worker_main(conn, parent: int) -> None:
+    _die_with_parent()
+    if os.getppid() != parent:  # the coordinator died before the death signal was armed
+        return
     from . import identity
     conn.send(("hello", identity.fmu_checksum(), identity.code_checksum()))
     while True:
-        item = conn.recv()
+        try:
+            item = conn.recv()
+        except (EOFError, OSError):
+            return
         if item is None:
             return
         conn.send(("done", T.run_task(item)))
@@ -39,7 +62,7 @@ def _worker_main(conn) -> None:
 class _Worker:
     def __init__(self, ctx):
         self.conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_worker_main, args=(child,), daemon=True)
+        self.proc = ctx.Process(target=_worker_main, args=(child, os.getpid()), daemon=True)
         self.proc.start()
         child.close()
         self.task: T.Task | None = None

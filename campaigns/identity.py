@@ -19,7 +19,8 @@ from crtube.controller import plant
 import crtube
 from crtube.checksum import code_checksum
 
-__all__ = ["code_checksum", "fmu_checksum", "noise_seed", "run_id", "scenario_key", "versions"]
+__all__ = ["build", "code_checksum", "fmu_checksum", "git_state", "noise_seed", "run_id", "scenario_id",
+           "scenario_key", "versions"]
 
 
 def _canonical(obj) -> str:
@@ -43,6 +44,36 @@ def scenario_key(scenario) -> dict:
 def fmu_checksum() -> str:
     """The built-in plant FMU's content checksum."""
     return plant.builtin_checksum()
+
+
+def scenario_id(scenario) -> str:
+    """The scenario alone, whatever build runs it: what two builds' runs of one campaign share."""
+    return hashlib.sha256(_canonical(scenario_key(scenario)).encode()).hexdigest()[:20]
+
+
+def build() -> dict:
+    """What a run's numbers depend on besides its scenario, and where the code came from."""
+    return {"crtube_version": crtube.__version__, "fmu_checksum": fmu_checksum(), "code_checksum": code_checksum(),
+            **git_state()}
+
+
+@functools.cache
+def git_state() -> dict:
+    """The git commit and dirty flag of the checkout crtube runs from (an editable install), or
+    nulls for an installed package."""
+    import subprocess
+    here = Path(crtube.__file__).resolve().parent
+    try:
+        # only a checkout that tracks this very file (not a venv that happens to sit in one)
+        subprocess.run(["git", "-C", str(here), "ls-files", "--error-unmatch", "__init__.py"], capture_output=True,
+                       timeout=10, check=True)
+        commit = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True, text=True,
+                                timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=10, check=True).stdout.strip() != ""
+    except (OSError, subprocess.SubprocessError):
+        return {"git_commit": None, "git_dirty": None}
+    return {"git_commit": commit, "git_dirty": dirty}
 
 
 def run_id(scenario) -> str:

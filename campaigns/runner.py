@@ -1,13 +1,24 @@
-"""Running a campaign: plan, execute, record, resume. The CLI is a thin layer over this."""
+"""Running a campaign: plan, execute, record, resume, extend. The CLI is a thin layer over this.
+
+An output folder belongs to one campaign (its name and ``record`` setting) and one build of
+crtube and the FMU (unless ``new_build`` adds another). Within that, the campaign file may
+change: runs whose scenario is unchanged are reused, new ones run, and runs that dropped out
+leave runs.parquet (their time series stay on disk; ``status`` lists them as orphaned).
+"""
 
 from __future__ import annotations
 
-import hashlib
+import os
+import platform
+import sys
 import time
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
 import pandas as pd
+from crtube.controller.layouts import record_columns
+from crtube.controller.metrics import METRICS
 from crtube.controller.status import Status
 
 from . import dask_executor, executor, identity, spec
@@ -57,21 +68,79 @@ def _show(v):
 
 
 def _row(run: spec.Run, rid: str, outcome: dict, campaign: spec.Campaign) -> dict:
-    row = {"run_id": rid, "index": run.index, "status": outcome["status"], "message": outcome["message"],
-           "wall_time": outcome["wall_time"], "worker_pid": outcome["pid"], "noise_seed": identity.noise_seed(rid),
-           "crtube_version": identity.versions()["crtube"], "fmu_checksum": identity.fmu_checksum(),
-           "code_checksum": identity.code_checksum(), "campaign": campaign.name}
+    status = Status(outcome["status"])
+    metrics = outcome["metrics"]
+    row = {"run_id": rid, "scenario_id": identity.scenario_id(run.scenario), "index": run.index,
+           "status": str(status), "valid": status.completed, "message": " ".join(str(outcome["message"]).split()),
+           "t_reached": metrics.get("t_reached"), "wall_time": outcome["wall_time"], "worker_pid": outcome["pid"],
+           "noise_seed": identity.noise_seed(rid), "crtube_version": identity.versions()["crtube"],
+           "fmu_checksum": identity.fmu_checksum(), "code_checksum": identity.code_checksum(),
+           "campaign": campaign.name, "zip": run.zip_label}
     flatten("", identity.scenario_key(run.scenario), row)
-    metrics = {k: v for k, v in outcome["metrics"].items() if k != "wall_time"}
-    row.update(metrics)
+    # a run that did not complete reports no metric: none of them would describe it
+    row.update({k: metrics.get(k) if status.completed else None for k in METRICS})
     return row
 
 
+def _check_budget(campaign: spec.Campaign) -> None:
+    for r in campaign.runs:
+        sim = r.scenario.sim
+        rows = int(sim["duration"] / sim["record_every"]) + 1
+        size = rows * len(record_columns(int(r.scenario.controller["neurons"]))) * 8 if campaign.record else 0
+        if size > campaign.max_record_bytes:
+            raise spec.CampaignError(
+                f"campaign.max_record_bytes: run {r.index} would write {size / 2**20:.0f} MiB of time series, more "
+                f"than {campaign.max_record_bytes / 2**20:.0f} MiB; raise sim.record_every or max_record_bytes")
+
+
+def _manifest(old: dict | None, campaign: spec.Campaign, ids: list[str], build: dict, new_build: bool,
+              argv: list[str], executor_name: str) -> dict:
+    """The manifest for this invocation, refusing what would mix provenance."""
+    invocation = {"started": now(), "finished": None, "argv": argv, "host": platform.node(),
+                  "executor": executor_name, "description": campaign.description, "timeout": campaign.timeout,
+                  "overrides": campaign.overrides, "runs": len(ids)}
+    if old is None:
+        builds = [build]
+        invocations = [invocation]
+    else:
+        if old["name"] != campaign.name:
+            raise ValueError(f"--out: it holds another campaign ({old['name']!r}, not {campaign.name!r}); "
+                             "choose another folder")
+        if old.get("record") != campaign.record:
+            raise ValueError(f"campaign.record: the runs in --out were made with record = "
+                             f"{str(old.get('record')).lower()}; a campaign keeps one setting")
+        builds = list(old.get("builds", []))
+        same = [b for b in builds if (b["fmu_checksum"], b["code_checksum"]) ==
+                (build["fmu_checksum"], build["code_checksum"])]
+        if not same:
+            if not new_build:
+                raise ValueError("--out: its runs were made by another build of crtube or the FMU (checksums "
+                                 "differ); use --new-build to add this build's runs beside them, or another folder")
+            builds.append(build)
+        invocations = [*old.get("invocations", []), invocation]
+    return {"name": campaign.name, "description": campaign.description, "record": campaign.record,
+            "runs": len(ids), "axes": campaign.axes, "grid_axes": campaign.grid_axes, "zip_axes": campaign.zip_axes,
+            "zip_labels": campaign.zip_labels, "timeout": campaign.timeout, "overrides": campaign.overrides,
+            "versions": identity.versions(), "fmu_checksum": build["fmu_checksum"],
+            "code_checksum": build["code_checksum"], "builds": builds, "argv": argv, "host": platform.node(),
+            "started": invocations[0]["started"], "finished": None, "invocations": invocations,
+            "counts": {}, "run_ids": sorted(ids)}
+
+
+def _units(campaign: spec.Campaign, columns) -> dict[str, str]:
+    from crtube.fmu.variables import PLANT_PARAMETERS
+    plant = {v.name: v.unit for v in PLANT_PARAMETERS if v.unit}
+    return {c: plant[c.split(".", 1)[1]] for c in columns
+            if c.startswith(("plant.", "model.")) and c.split(".", 1)[1] in plant}
+
+
 def run(campaign: spec.Campaign, out: str | Path, *, workers: int | None = None, executor_name: str = "local",
-        scheduler: str | None = None, retry_failed: bool = False, progress=None) -> Outcome:
+        scheduler: str | None = None, retry_failed: bool = False, new_build: bool = False, progress=None,
+        notify=None, argv: list[str] | None = None) -> Outcome:
     """Run every run of ``campaign`` not yet recorded in ``out`` and consolidate the dataset.
 
-    ``progress(done, failed, total, eta_seconds)`` is called as runs finish."""
+    ``progress(done, counts, total, eta_seconds)`` is called as runs finish (counts: status ->
+    runs of this call); ``notify(line)`` gets one line for each damaged entry set aside."""
     if executor_name not in EXECUTORS:
         raise ValueError(f"--executor: {executor_name!r} is not one of {', '.join(EXECUTORS)}")
     if workers is not None and workers < 1:
@@ -79,57 +148,82 @@ def run(campaign: spec.Campaign, out: str | Path, *, workers: int | None = None,
     if scheduler and executor_name != "dask":
         raise ValueError("--scheduler: only with --executor dask")
     ids = _ids(campaign)
-    campaign_id = hashlib.sha256("\n".join(sorted(ids)).encode()).hexdigest()
-    store = Store(Path(out))
-    manifest = {"name": campaign.name, "description": campaign.description, "campaign_id": campaign_id,
-                "runs": len(ids), "axes": campaign.axes, "versions": identity.versions(),
-                "fmu_checksum": identity.fmu_checksum(), "code_checksum": identity.code_checksum(),
-                "started": now(), "finished": None, "counts": {}}
-    store.check_or_create(campaign_id, campaign.source, manifest)
-    done = store.finished()
-    if retry_failed:
-        again = [rid for rid, row in done.items() if not Status(row["status"]).completed]
-        store.forget(again)
-        for rid in again:
-            del done[rid]
-    by_id = dict(zip(ids, campaign.runs, strict=True))
-    tasks = [Task(r.index, rid, r.scenario, campaign.record, campaign.timeout) for rid, r in by_id.items()
-             if rid not in done]
-    expected = (identity.fmu_checksum(), identity.code_checksum())
-    if executor_name == "dask":
-        outcomes = dask_executor.run_dask(tasks, scheduler=scheduler, workers=workers, expected=expected)
-    else:
-        outcomes = executor.run_local(tasks, workers=workers, expected=expected)
-    started, finished, failed = time.monotonic(), 0, 0
-    try:
-        for o in outcomes if tasks else ():
-            series = o.pop("timeseries", None)
-            store.record(_row(by_id[o["run_id"]], o["run_id"], o, campaign), series)
-            finished += 1
-            failed += not Status(o["status"]).completed
-            if progress:
-                rate = (time.monotonic() - started) / finished
-                progress(finished, failed, len(tasks), rate * (len(tasks) - finished))
-    finally:
-        df = store.consolidate() if store.finished() else pd.DataFrame()
-        counts = df["status"].value_counts().to_dict() if len(df) else {}
-        m = store.manifest() or manifest
-        m.update(finished=now(), counts=counts, recorded=len(df))
-        store.write_manifest(m)
-    return Outcome(len(ids), counts, len(ids) - len(tasks), store.out, df)
+    _check_budget(campaign)
+    out = Path(out)
+    if out.exists() and not (out.is_dir() and os.access(out, os.W_OK | os.X_OK)):
+        raise ValueError(f"--out: {out} is not a writable folder")
+    if executor_name == "dask" and scheduler:
+        dask_executor.check_scheduler(scheduler)  # before anything is written
+    store = Store(out)
+    with store.locked():
+        old = store.manifest()
+        if old is None and any(p.name != ".lock" for p in out.iterdir()):
+            raise ValueError(f"--out: {out} is not empty and holds no crtube campaign")
+        manifest = _manifest(old, campaign, ids, identity.build(), new_build, list(argv or sys.argv), executor_name)
+        store.create(campaign.source, manifest)
+        for line in store.verify():
+            if notify:
+                notify(line)
+        done = store.finished()
+        if retry_failed:
+            again = [rid for rid in ids if rid in done and not Status(done[rid]["status"]).completed]
+            store.forget(again)
+            for rid in again:
+                del done[rid]
+        by_id = dict(zip(ids, campaign.runs, strict=True))
+        tasks = [Task(r.index, rid, r.scenario, campaign.record, campaign.timeout) for rid, r in by_id.items()
+                 if rid not in done]
+        expected = (identity.fmu_checksum(), identity.code_checksum())
+        if not tasks:
+            outcomes: object = iter(())
+        elif executor_name == "dask":
+            outcomes = dask_executor.run_dask(tasks, scheduler=scheduler, workers=workers, expected=expected)
+        else:
+            outcomes = executor.run_local(tasks, workers=workers, expected=expected)
+        started, finished, counts = time.monotonic(), 0, Counter[str]()
+        try:
+            for o in outcomes:  # type: ignore[attr-defined]
+                series = o.pop("timeseries", None)
+                store.record(_row(by_id[o["run_id"]], o["run_id"], o, campaign), series)
+                finished += 1
+                counts[str(o["status"])] += 1
+                if progress:
+                    rate = (time.monotonic() - started) / finished
+                    progress(finished, dict(counts), len(tasks), rate * (len(tasks) - finished))
+        finally:
+            df = _consolidate(store, campaign)
+            m = store.manifest() or manifest
+            m["invocations"][-1]["finished"] = now()
+            m.update(finished=now(), counts=df["status"].value_counts().to_dict() if len(df) else {},
+                     recorded=len(df))
+            store.write_manifest(m)
+    return Outcome(len(ids), m["counts"], len(ids) - len(tasks), store.out, df)
+
+
+def _consolidate(store: Store, campaign: spec.Campaign) -> pd.DataFrame:
+    """runs.parquet: the journal's runs of this campaign's scenarios, under every recorded build."""
+    wanted = {identity.scenario_id(r.scenario) for r in campaign.runs}
+    rows = [r for r in store.finished().values() if r.get("scenario_id") in wanted]
+    columns = {k for r in rows for k in r}
+    return store.consolidate(rows, _units(campaign, columns)).to_pandas()
 
 
 def status(out: str | Path) -> dict:
+    """How far a campaign folder is: runs recorded by status, missing, and orphaned time series."""
     store = Store(Path(out))
     m = store.manifest()
     if m is None:
         raise ValueError(f"DIR: {out} holds no crtube campaign (no manifest.json)")
+    current = set(m.get("run_ids", []))
     rows = store.finished()
-    counts: dict = {}
-    for row in rows.values():
-        counts[row["status"]] = counts.get(row["status"], 0) + 1
-    return {"name": m["name"], "runs": m["runs"], "recorded": len(rows), "missing": m["runs"] - len(rows),
-            "counts": counts, "started": m["started"], "finished": m.get("finished")}
+    counts = Counter(str(r["status"]) for rid, r in rows.items() if rid in current)
+    kept = {rid for rid, r in rows.items() if rid in current}
+    listed = set(pd.read_parquet(store.out / "runs.parquet", columns=["run_id"]).run_id) \
+        if (store.out / "runs.parquet").is_file() else set()
+    orphaned = sorted(store.partitions() - current - listed)
+    return {"name": m["name"], "runs": m["runs"], "recorded": len(kept), "missing": len(current - kept),
+            "counts": dict(counts), "orphaned": orphaned, "started": m["started"], "finished": m.get("finished"),
+            "builds": len(m.get("builds", []))}
 
 
 def read_runs(out: str | Path) -> pd.DataFrame:

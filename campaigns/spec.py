@@ -2,10 +2,12 @@
 
 A campaign is data (TOML): nothing in it is evaluated as code. Layout (docs/campaigns.md):
 
-    [campaign]  name, description, timeout (s per run), record (write time series)
+    [campaign]  name, description, timeout (s per run), record (write time series),
+                max_record_bytes (per run's time series)
     [base]      a scenario (the tables of crtube.controller.Scenario)
     [grid]      "key.path" = values      -> full factorial over these axes
-    [zip]       "key.path" = values      -> advanced together (equal lengths), one more axis
+    [zip]       "key.path" = values      -> advanced together (equal lengths), one more axis;
+                labels = ["...", ...]    -> a readable name for each zip row
 
 Values are a list, or a table {linspace = [a, b, n]}, {logspace = [a, b, n]} (from a to b,
 both > 0), {range = [start, stop, step]} or {random = {low, high, n, seed, log = false}}.
@@ -23,11 +25,14 @@ from pathlib import Path
 
 import numpy as np
 from crtube.controller import Scenario
-from crtube.controller.scenario import set_field
+from crtube.controller.scenario import parse_setting, set_field
 
-CAMPAIGN_KEYS: dict[str, type | tuple[type, ...]] = {"name": str, "description": str, "timeout": (int, float), "record": bool}
+CAMPAIGN_KEYS: dict[str, type | tuple[type, ...]] = {"name": str, "description": str, "timeout": (int, float),
+                                                     "record": bool, "max_record_bytes": int}
 TOP_KEYS = {"campaign", "base", "grid", "zip"}
-MAX_RUNS = 1_000_000
+MAX_RUNS = 100_000  # every run is resolved and validated before anything runs: ~0.2 ms and ~4 kB each
+MAX_RECORD_BYTES = 2**30  # default budget of one run's time series
+ZIP_LABELS = "labels"
 
 
 class CampaignError(ValueError):
@@ -39,6 +44,7 @@ class Run:
     index: int
     axes: dict                  # key path -> value, for the swept axes only
     scenario: Scenario
+    zip_label: str | None = None
 
 
 @dataclass
@@ -52,6 +58,11 @@ class Campaign:
     source: str                 # the campaign file's text, copied into the output folder
     path: Path | None = None
     base_dir: Path = field(default_factory=Path.cwd)
+    grid_axes: list[str] = field(default_factory=list)
+    zip_axes: list[str] = field(default_factory=list)
+    zip_labels: list[str] | None = None
+    overrides: list[str] = field(default_factory=list)  # --set settings applied to [base]
+    max_record_bytes: int = MAX_RECORD_BYTES
 
 
 def _values(path: str, spec) -> list:
@@ -68,6 +79,8 @@ def _values(path: str, spec) -> list:
                 isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in arg)):
             raise CampaignError(f"{path}.{kind}: expected [start, stop, {'step' if kind == 'range' else 'n'}]")
         a, b, n = arg
+        if not math.isfinite(b - a):
+            raise CampaignError(f"{path}.{kind}: {a!r} to {b!r} is wider than a float can hold")
         if kind == "range":
             if n == 0 or (b - a) / n < 0:
                 raise CampaignError(f"{path}.range: step {n!r} does not lead from {a!r} to {b!r}")
@@ -99,6 +112,8 @@ def _values(path: str, spec) -> list:
             raise CampaignError(f"{path}.random: n must be a whole number from 1 to {MAX_RUNS}, seed a whole number >= 0")
         if not lo < hi or (log and lo <= 0):
             raise CampaignError(f"{path}.random: need low < high{' and low > 0 for log' if log else ''}")
+        if not math.isfinite(hi - lo):
+            raise CampaignError(f"{path}.random: {lo!r} to {hi!r} is wider than a float can hold")
         rng = np.random.default_rng(int(seed))
         x = rng.uniform(math.log(lo) if log else lo, math.log(hi) if log else hi, int(n))
         return (np.exp(x) if log else x).tolist()
@@ -112,25 +127,43 @@ def _axes(section: str, table) -> dict[str, list]:
         raise CampaignError(f"{section}: expected a table of \"key.path\" = values")
     out = {}
     for key, spec in table.items():
+        if section == "zip" and key == ZIP_LABELS:
+            continue
         if not key or any(not part for part in key.split(".")):
             raise CampaignError(f"{section}.{key!r}: not a key path such as \"controller.Tp\"")
         out[key] = _values(f"{section}.{key}", spec)
     return out
 
 
-def load(path: str | Path) -> Campaign:
+def _zip_labels(table, n: int) -> list[str] | None:
+    if not isinstance(table, dict) or ZIP_LABELS not in table:
+        return None
+    labels = table[ZIP_LABELS]
+    if not isinstance(labels, list) or not all(isinstance(x, str) and x for x in labels):
+        raise CampaignError(f"zip.{ZIP_LABELS}: expected a list of names, one per zip row")
+    if len(labels) != n or len(set(labels)) != n:
+        raise CampaignError(f"zip.{ZIP_LABELS}: {len(labels)} names for {n} zip rows (they must be distinct)")
+    return labels
+
+
+def load(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Campaign:
+    """Read, validate and expand a campaign file; ``overrides`` (``key.path=value``, as with
+    ``--set``) change its [base] before expansion."""
     path = Path(path)
     if not path.is_file():
         raise CampaignError(f"campaign file: {path} does not exist")
-    text = path.read_text()
     try:
+        text = path.read_text()
         data = tomllib.loads(text)
+    except UnicodeDecodeError:
+        raise CampaignError(f"campaign file: {path} is not UTF-8 text") from None
     except tomllib.TOMLDecodeError as exc:
         raise CampaignError(f"campaign file: {path} is not valid TOML ({exc})") from None
-    return parse(data, source=text, path=path)
+    return parse(data, source=text, path=path, overrides=overrides)
 
 
-def parse(data: dict, *, source: str = "", path: Path | None = None) -> Campaign:
+def parse(data: dict, *, source: str = "", path: Path | None = None,
+          overrides: list[str] | tuple[str, ...] = ()) -> Campaign:
     """Validate and expand a campaign given as the dict of its TOML file."""
     if not isinstance(data, dict):
         raise CampaignError("campaign: expected a table")
@@ -148,9 +181,17 @@ def parse(data: dict, *, source: str = "", path: Path | None = None) -> Campaign
     timeout = meta.get("timeout")
     if timeout is not None and not (math.isfinite(timeout) and timeout > 0):
         raise CampaignError(f"campaign.timeout: {timeout!r} must be > 0 seconds")
-    base = data.get("base", {})
+    max_record_bytes = meta.get("max_record_bytes", MAX_RECORD_BYTES)
+    if not max_record_bytes > 0:
+        raise CampaignError(f"campaign.max_record_bytes: {max_record_bytes!r} must be > 0")
+    base = copy.deepcopy(data.get("base", {}))
     if not isinstance(base, dict):
         raise CampaignError("base: expected a scenario table")
+    for item in overrides:
+        try:
+            set_field(base, *parse_setting(item))
+        except ValueError as exc:
+            raise CampaignError(str(exc)) from None
     grid, zipped = _axes("grid", data.get("grid")), _axes("zip", data.get("zip"))
     both = sorted(set(grid) & set(zipped))
     if both:
@@ -159,13 +200,20 @@ def parse(data: dict, *, source: str = "", path: Path | None = None) -> Campaign
     if len(lengths) > 1:
         raise CampaignError("zip: every zipped axis needs the same number of values "
                             f"({', '.join(f'{k}: {len(v)}' for k, v in zipped.items())})")
-    count = math.prod(len(v) for v in grid.values()) * (lengths.pop() if lengths else 1)
+    n_zip = lengths.pop() if lengths else 1
+    labels = _zip_labels(data.get("zip"), n_zip) if zipped else None
+    if labels is None and isinstance(data.get("zip"), dict) and ZIP_LABELS in data["zip"]:
+        raise CampaignError(f"zip.{ZIP_LABELS}: there are no zipped axes to name")
+    count = math.prod(len(v) for v in grid.values()) * n_zip
     if count > MAX_RUNS:
-        raise CampaignError(f"grid: {count} runs is more than {MAX_RUNS}")
+        raise CampaignError(f"grid: {count} runs is more than {MAX_RUNS}; split the campaign")
     base_dir = path.parent if path else Path.cwd()
     zip_rows = list(zip(*zipped.values(), strict=True)) if zipped else [()]
+    if zipped and labels is None:
+        labels = [", ".join(f"{k}={_short(v)}" for k, v in zip(zipped, row, strict=True)) for row in zip_rows]
     runs = []
-    for index, (point, zrow) in enumerate(itertools.product(itertools.product(*grid.values()), zip_rows)):
+    for index, (point, (z, zrow)) in enumerate(itertools.product(itertools.product(*grid.values()),
+                                                                 enumerate(zip_rows))):
         axes = dict(zip(grid, point, strict=True)) | dict(zip(zipped, zrow, strict=True))
         d = copy.deepcopy(base)
         try:
@@ -175,6 +223,11 @@ def parse(data: dict, *, source: str = "", path: Path | None = None) -> Campaign
         except ValueError as exc:
             where = f" ({', '.join(f'{k}={v!r}' for k, v in axes.items())})" if axes else ""
             raise CampaignError(f"base.{exc}" if not axes else f"{exc} [run {index}{where}]") from None
-        runs.append(Run(index, axes, scenario))
+        runs.append(Run(index, axes, scenario, labels[z] if labels else None))
     return Campaign(meta.get("name", path.stem if path else "campaign"), meta.get("description", ""), timeout,
-                    meta.get("record", True), [*grid, *zipped], runs, source, path, base_dir)
+                    meta.get("record", True), [*grid, *zipped], runs, source, path, base_dir, list(grid),
+                    list(zipped), labels, list(overrides), max_record_bytes)
+
+
+def _short(v) -> str:
+    return f"{v:g}" if isinstance(v, float) else str(v)

@@ -1,36 +1,60 @@
 """The output folder of a campaign (schema: docs/results.md).
 
     OUT/campaign.toml          a copy of the input
-    OUT/manifest.json          provenance: versions, platform, checksums, axes, start/end, counts
+    OUT/manifest.json          provenance: builds, versions, platform, axes, invocations, counts
     OUT/journal/<run_id>.json  one durable entry per finished run (written before it is counted)
     OUT/timeseries/run_id=<id>/part-0.parquet   the run's record (a Parquet dataset by run_id)
-    OUT/runs.parquet           one row per run, consolidated from the journal, sorted by run_id
+    OUT/runs.parquet           one row per run of the campaign, consolidated from the journal
+    OUT/.lock                  held by the one process running the campaign
 
 Every file is written to a temporary name, flushed and renamed, so a kill at any moment leaves
-either the old file or the new one. Resuming reads the journal.
+either the old file or the new one. Resuming reads the journal, and checks each time series it
+skips against the size and SHA-256 its journal entry recorded.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
+import hashlib
 import json
-import math
 import os
+from collections.abc import Iterator
 from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+from crtube.controller.metrics import METRICS
 
 TIMING_COLUMNS = ("wall_time", "worker_pid")  # how long and where: excluded when results are compared
+_ARROW = {"float": pa.float64(), "int": pa.int64(), "bool": pa.bool_(), "str": pa.string()}
+# The columns every runs.parquet has, whatever the runs' outcomes: (kind, unit).
+RUN_COLUMNS: dict[str, tuple[str, str]] = {
+    "run_id": ("str", ""), "scenario_id": ("str", ""), "index": ("int", "1"), "status": ("str", ""),
+    "valid": ("bool", ""), "message": ("str", ""), "t_reached": ("float", "s"), "wall_time": ("float", "s"),
+    "worker_pid": ("int", ""), "noise_seed": ("int", ""), "crtube_version": ("str", ""),
+    "fmu_checksum": ("str", ""), "code_checksum": ("str", ""), "campaign": ("str", ""), "zip": ("str", ""),
+    **METRICS,
+}
+
+
+class FolderInUse(ValueError):
+    """Another process holds the output folder's lock."""
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)  # a full disk must not leave half files behind
+        raise
 
 
 def _json_default(x):
@@ -61,6 +85,14 @@ def flatten(prefix: str, value, out: dict) -> None:
         out[prefix] = value
 
 
+def _scenario_column(values: list) -> pa.Array:
+    """A scenario field's column: typed by its values; mixed kinds (q0 = "auto" beside 2.0) as text."""
+    kinds = {type(v) for v in values if v is not None}
+    if str in kinds and len(kinds) > 1:
+        values = [None if v is None else str(v) for v in values]
+    return pa.array(values)
+
+
 class Store:
     def __init__(self, out: Path):
         self.out = Path(out)
@@ -69,23 +101,41 @@ class Store:
 
     # ---- the folder as a whole ------------------------------------------------------------
 
+    @contextlib.contextmanager
+    def locked(self) -> Iterator[None]:
+        """Hold OUT/.lock for the duration: a second run on the same folder is refused."""
+        self.out.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.out / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+                raise FolderInUse(f"--out: {self.out} is in use by another crtube campaign run (pid {holder})") \
+                    from None
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            yield
+        finally:
+            os.close(fd)  # releases the lock
+
     def manifest(self) -> dict | None:
         p = self.out / "manifest.json"
-        return json.loads(p.read_text()) if p.is_file() else None
+        if not p.is_file():
+            return None
+        try:
+            m = json.loads(p.read_bytes().decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ValueError(f"--out: {p} is not a crtube manifest ({exc})") from None
+        if not isinstance(m, dict) or "name" not in m:
+            raise ValueError(f"--out: {p} is not a crtube manifest")
+        return m
 
-    def check_or_create(self, campaign_id: str, source: str, manifest: dict) -> None:
-        """Refuse a folder that holds another campaign; otherwise create or reuse it."""
-        old = self.manifest()
-        if old is not None and old.get("campaign_id") != campaign_id:
-            raise ValueError(f"--out: {self.out} holds another campaign ({old.get('name')!r}, "
-                             f"id {old.get('campaign_id', '?')[:12]}); choose another folder")
-        if old is None and self.out.exists() and any(self.out.iterdir()):
-            raise ValueError(f"--out: {self.out} is not empty and holds no crtube campaign")
+    def create(self, source: str, manifest: dict) -> None:
         self.journal.mkdir(parents=True, exist_ok=True)
         self.series.mkdir(exist_ok=True)
         _atomic_write(self.out / "campaign.toml", source.encode())
-        if old is None:
-            self.write_manifest(manifest)
+        self.write_manifest(manifest)
 
     def write_manifest(self, manifest: dict) -> None:
         _atomic_write(self.out / "manifest.json", json.dumps(manifest, indent=2, default=_json_default).encode())
@@ -93,24 +143,67 @@ class Store:
     # ---- runs ---------------------------------------------------------------------------
 
     def finished(self) -> dict[str, dict]:
-        """The journal: run_id -> row of every run that finished (whatever its status)."""
+        """The journal: run_id -> entry of every run that finished (whatever its status). Entries
+        that ``verify`` would set aside are left out."""
         rows = {}
         if self.journal.is_dir():
-            for p in self.journal.glob("*.json"):
-                try:
-                    row = json.loads(p.read_text())
-                except (json.JSONDecodeError, OSError):
-                    continue  # a torn write cannot happen (atomic rename); be safe anyway
-                rows[row["run_id"]] = row
+            for p in sorted(self.journal.glob("*.json")):
+                row = self._read_entry(p)
+                if row is not None:
+                    rows[row["run_id"]] = row
         return rows
 
+    @staticmethod
+    def _read_entry(p: Path) -> dict | None:
+        try:
+            row = json.loads(p.read_bytes().decode("utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+            return None
+        if not isinstance(row, dict) or row.get("run_id") != p.stem or "status" not in row:
+            return None
+        return row
+
+    def verify(self) -> list[str]:
+        """Before a resume: set aside journal entries that cannot be read, and forget the runs
+        whose time series is missing or differs from what their entry recorded (they run again).
+        Returns one line for each thing it did."""
+        notes: list[str] = []
+        if not self.journal.is_dir():
+            return notes
+        for p in sorted(self.journal.glob("*.json")):
+            row = self._read_entry(p)
+            if row is None:
+                aside = p.with_name(p.name + ".bad")
+                os.replace(p, aside)
+                notes.append(f"crtube: {p} is not a journal entry; moved to {aside.name}, its run runs again")
+            elif row.get("series_sha256") and not self._series_intact(row):
+                p.unlink()
+                notes.append(f"crtube: the time series of run {row['run_id']} is damaged; the run runs again")
+        return notes
+
+    def _series_intact(self, row: dict) -> bool:
+        f = self.series / f"run_id={row['run_id']}" / "part-0.parquet"
+        try:
+            if f.stat().st_size != row["series_bytes"]:
+                return False
+            return hashlib.sha256(f.read_bytes()).hexdigest() == row["series_sha256"]
+        except OSError:
+            return False
+
     def record(self, row: dict, series: bytes | None) -> None:
-        """Make one run durable: its time series (a Parquet file's bytes) first, then its journal entry."""
+        """Make one run durable: its time series (a Parquet file's bytes) first, then its journal
+        entry, which records the series' size and SHA-256 (or that it has none)."""
         rid = row["run_id"]
+        d = self.series / f"run_id={rid}"
         if series is not None:
-            d = self.series / f"run_id={rid}"
             d.mkdir(exist_ok=True)
             _atomic_write(d / "part-0.parquet", series)
+            row = {**row, "series_bytes": len(series), "series_sha256": hashlib.sha256(series).hexdigest()}
+        else:
+            (d / "part-0.parquet").unlink(missing_ok=True)  # a rerun without a record leaves no stale one
+            with contextlib.suppress(OSError):
+                d.rmdir()
+            row = {**row, "series_bytes": None, "series_sha256": None}
         _atomic_write(self.journal / f"{rid}.json", json.dumps(row, default=_json_default, allow_nan=True).encode())
 
     def forget(self, run_ids) -> None:
@@ -118,17 +211,34 @@ class Store:
         for rid in run_ids:
             (self.journal / f"{rid}.json").unlink(missing_ok=True)
 
-    def consolidate(self) -> pd.DataFrame:
-        rows = sorted(self.finished().values(), key=lambda r: r["run_id"])
-        df = pd.DataFrame(rows)
-        for col in df.columns:
-            kinds = {type(v) for v in df[col] if v is not None and not (isinstance(v, float) and math.isnan(v))}
-            if str in kinds and len(kinds) > 1:  # e.g. q0 = "auto" in some runs, 2.0 in others
-                df[col] = df[col].map(lambda v: None if v is None else str(v))
+    def partitions(self) -> set[str]:
+        """run_ids that have a time series on disk."""
+        return {p.name.removeprefix("run_id=") for p in self.series.glob("run_id=*")} if self.series.is_dir() \
+            else set()
+
+    def consolidate(self, rows: list[dict], units: dict[str, str]) -> pa.Table:
+        """Write runs.parquet from ``rows`` (journal entries), sorted by run_id, with the fixed
+        columns of RUN_COLUMNS typed as documented whatever the outcomes, and ``units``
+        ({column: unit}) in the schema metadata under ``crtube.units``."""
+        rows = sorted(rows, key=lambda r: r["run_id"])
+        columns: dict[str, pa.Array] = {}
+        for name, (kind, _) in RUN_COLUMNS.items():
+            columns[name] = pa.array([r.get(name) for r in rows], type=_ARROW[kind])
+        extra = sorted({k for r in rows for k in r} - set(RUN_COLUMNS) - {"series_bytes", "series_sha256"})
+        for name in extra:
+            columns[name] = _scenario_column([r.get(name) for r in rows])
+        table = pa.table(columns)
+        all_units = {name: unit for name, (_, unit) in RUN_COLUMNS.items() if unit} | units
+        table = table.replace_schema_metadata({b"crtube.units": json.dumps(
+            {k: v for k, v in all_units.items() if k in columns}, sort_keys=True).encode()})
         tmp = self.out / f".runs.parquet.tmp{os.getpid()}"
-        df.to_parquet(tmp, index=False)
-        os.replace(tmp, self.out / "runs.parquet")
-        return df
+        try:
+            pq.write_table(table, tmp)
+            os.replace(tmp, self.out / "runs.parquet")
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        return table
 
 
 def now() -> str:

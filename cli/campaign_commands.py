@@ -27,18 +27,27 @@ def plan_cmd(file: Path) -> None:
         click.echo(table.to_string(index=False))
 
 
+def counted(counts: dict) -> str:
+    """Runs by status, in the journal's words: "10 ok, 2 diverged"."""
+    return ", ".join(f"{int(n)} {s}" for s, n in sorted(counts.items())) or "none"
+
+
 def _progress():
     tty = sys.stderr.isatty()
     last = [-1.0]
 
-    def show(done, failed, total, eta):
+    def show(done, counts, total, eta):
         frac = done / total
         if tty or done == total or frac - last[0] >= 0.1:
             last[0] = frac
             end = "\r" if tty and done < total else "\n"
-            click.echo(f"crtube: {done}/{total} runs done, {failed} failed, ETA {eta:5.0f} s", err=True, nl=False)
+            click.echo(f"crtube: {done}/{total} runs done ({counted(counts)}), ETA {eta:5.0f} s", err=True, nl=False)
             click.echo(end, err=True, nl=False)
     return show
+
+
+def _sigterm_as_interrupt(signum, frame):
+    raise KeyboardInterrupt
 
 
 @campaign.command("run")
@@ -48,21 +57,31 @@ def _progress():
 @click.option("--executor", "executor_name", type=click.Choice(["local", "dask"]), default="local", show_default=True)
 @click.option("--scheduler", help="Dask scheduler address tcp://HOST:PORT (default: start a LocalCluster).")
 @click.option("--retry-failed", is_flag=True, help="Run again the runs recorded as failed, diverged or timed out.")
+@click.option("--new-build", is_flag=True, help="Add this build's runs beside those of another build in OUT.")
+@click.option("--set", "settings", multiple=True, metavar="KEY=VALUE",
+              help="Override a field of the campaign's [base], e.g. sim.duration=2 (as with simulate --set).")
 @click.option("--strict", is_flag=True, help="Exit 1 on tube violations too.")
-def run_cmd(file, out, workers, executor_name, scheduler, retry_failed, strict):
-    """Run (or resume) a campaign. Exit 0 all runs completed, 1 some failed, diverged or timed out, 2 bad input."""
+def run_cmd(file, out, workers, executor_name, scheduler, retry_failed, new_build, settings, strict):
+    """Run, resume or extend a campaign. Exit 0 all runs completed, 1 some failed, diverged or timed out,
+    2 bad input, 130 interrupted (Ctrl-C or SIGTERM: finished runs are kept)."""
+    import signal
+
     from crtube.campaigns import load, run
     with reported_errors():
-        c = load(file)
+        c = load(file, settings)
+        previous = signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
         try:
             result = run(c, out, workers=workers, executor_name=executor_name, scheduler=scheduler,
-                         retry_failed=retry_failed, progress=_progress())
+                         retry_failed=retry_failed, new_build=new_build, progress=_progress(),
+                         notify=lambda line: click.echo(line, err=True), argv=sys.argv)
         except KeyboardInterrupt:
             click.echo(f"\ncrtube: interrupted; every finished run is recorded in {out}. "
                        "Run the same command again to resume.", err=True)
             sys.exit(130)
-        counts = ", ".join(f"{v} {k}" for k, v in sorted(result.counts.items()))
-        click.echo(f"crtube: {c.name}: {result.total} runs ({result.skipped} already recorded): {counts}", err=True)
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+        click.echo(f"crtube: {c.name}: {result.total} runs ({result.skipped} already recorded): "
+                   f"{counted(result.counts)}", err=True)
         click.echo(f"crtube: results in {out}/runs.parquet (pandas.read_parquet) and {out}/timeseries/", err=True)
         sys.exit(result.exit_code(strict))
 
@@ -74,6 +93,8 @@ def status_cmd(out):
     from crtube.campaigns import status
     with reported_errors():
         s = status(out)
-        counts = ", ".join(f"{v} {k}" for k, v in sorted(s["counts"].items())) or "none"
-        click.echo(f"{s['name']}: {s['recorded']}/{s['runs']} runs recorded ({counts}); {s['missing']} to run; "
-                   f"started {s['started']}, last finished {s['finished']}")
+        click.echo(f"{s['name']}: {s['recorded']}/{s['runs']} runs recorded ({counted(s['counts'])}); "
+                   f"{s['missing']} to run; started {s['started']}, last finished {s['finished']}")
+        if s["orphaned"]:
+            click.echo(f"{len(s['orphaned'])} time series of runs no longer in the campaign (orphaned): "
+                       + " ".join(s["orphaned"][:10]) + (" ..." if len(s["orphaned"]) > 10 else ""))

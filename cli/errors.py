@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import contextlib
+import os
 import sys
+from pathlib import Path
 
 import click
 
@@ -12,7 +14,8 @@ BAD_INPUT, FAILED = 2, 1
 
 @contextlib.contextmanager
 def reported_errors():
-    """ValueError -> exit 2 (bad input); build, availability and executor errors -> exit 1; no traceback."""
+    """ValueError -> exit 2 (bad input); build, availability, executor and file-system errors ->
+    exit 1; no traceback."""
     from crtube.fmu import BuildError, FMUNotAvailable
     try:
         yield
@@ -22,3 +25,18 @@ def reported_errors():
     except (BuildError, FMUNotAvailable, RuntimeError) as exc:
         click.echo(str(exc) if str(exc).startswith("crtube:") else f"crtube: {exc}", err=True)
         sys.exit(FAILED)
+    except OSError as exc:  # a full disk, a read-only folder: what failed, where, in one line
+        where = f"{exc.filename}: " if exc.filename else ""
+        click.echo(f"crtube: error: {where}{exc.strerror or exc}", err=True)
+        sys.exit(FAILED)
+
+
+def writable_file(option: str, path: Path | None) -> None:
+    """Refuse an output file whose folder does not exist or cannot be written, before any work."""
+    if path is None:
+        return
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise ValueError(f"{option}: folder {folder} does not exist")
+    if not os.access(folder, os.W_OK | os.X_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise ValueError(f"{option}: {path} cannot be written")

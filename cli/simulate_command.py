@@ -10,7 +10,7 @@ from pathlib import Path
 import click
 
 from . import scenario_args
-from .errors import reported_errors
+from .errors import reported_errors, writable_file
 
 
 def _json_safe(m: dict) -> dict:
@@ -35,6 +35,9 @@ def simulate_cmd(scenario_file, case, law_name, settings, out, metrics_out, plot
         if bool(scenario_file) == bool(case):
             raise ValueError("give either a scenario file or --case")
         sc = Scenario.load(scenario_file) if scenario_file else paper_case(int(case[-1]))
+        for option, target in (("--out", out), ("--plot", plot),
+                               ("--metrics", None if metrics_out in (None, "-") else Path(metrics_out))):
+            writable_file(option, target)  # before the run, not after it
         result = simulate(scenario_args.apply(sc, law_name, settings), method=method)
         if out:
             result.to_parquet(out)

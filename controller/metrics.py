@@ -16,6 +16,19 @@ from .layouts import ACCUMULATOR_SIZE, JOINT_SLOTS, GlobalSlot, JointSlot, Monit
 
 STEADY_WINDOW = 1.0  # [s]: steady state is the last second (the second half of runs under 2 s)
 
+# Every metric a run reports: its kind (float, int or bool: the column type of runs.parquet) and unit.
+_PER_JOINT = {
+    "settling_time": ("float", "s"), "settling_time_2pct": ("float", "s"), "settled": ("bool", "1"),
+    "overshoot": ("float", "rad"), "violation_samples": ("int", "1"), "violation_duration": ("float", "s"),
+    "violation_depth": ("float", "rad"), "min_margin": ("float", "rad"), "iae": ("float", "rad.s"),
+    "ise": ("float", "rad2.s"), "itae": ("float", "rad.s2"), "steady_max_abs_e": ("float", "rad"),
+}
+METRICS: dict[str, tuple[str, str]] = {
+    **{f"{name}_{i}": spec for name, spec in _PER_JOINT.items() for i in (1, 2)},
+    "tube_violations": ("int", "1"), "int_u2": ("float", "N2.m2.s"), "int_abs_u": ("float", "N.m.s"),
+    "max_abs_u": ("float", "N.m"), "tv_u": ("float", "N.m"),
+}
+
 
 def settle_band(cp) -> float:
     """The absolute settling band: the tube's final band, min(lambda_lo, lambda_hi) q_inf (0.005 rad)."""
@@ -78,8 +91,16 @@ def accumulate(acc, cp, t, h, x, yr, u, mon, band, e0, t_ss):
         acc[GlobalSlot.prev_u1], acc[GlobalSlot.prev_u2], acc[GlobalSlot.have_prev] = u[0], u[1], 1.0
 
 
-def finalize(acc: np.ndarray, h: float, t_last: float, e0) -> dict:
-    """The metrics of docs/metrics.md from the accumulator of a run that reached t_last."""
+def not_reached() -> dict:
+    """The metrics of a run that did not complete: none of them describes the run, so all are null."""
+    return dict.fromkeys(METRICS)
+
+
+def finalize(acc: np.ndarray, h: float, t_last: float, e0, completed: bool = True) -> dict:
+    """The metrics of docs/metrics.md from the accumulator of a run that reached t_last (null
+    when it did not complete: a diverged run must not look settled)."""
+    if not completed:
+        return not_reached()
     out: dict = {}
     for i in range(2):
         a = acc[i * JOINT_SLOTS:(i + 1) * JOINT_SLOTS]

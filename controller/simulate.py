@@ -58,5 +58,8 @@ def run(prep: engine.Prepared, method: str, timeout: float | None = None) -> Res
     stop = Stop(stop)
     status, message = classify(stop, t_last, m["tube_violations"], max(m["violation_depth_1"], m["violation_depth_2"]),
                                f"{budget:g} s" if stop == Stop.timeout else "")
+    if not status.completed:
+        m = metrics.not_reached()
+    m["t_reached"] = t_last
     m["wall_time"] = wall
     return Result(df, status, message, prep.scenario, m, method)

@@ -1,0 +1,302 @@
+"""Campaign outputs that never mislead: locks, damaged files, provenance, signals, one-line
+errors, a fixed schema and metrics that a run did not reach left empty."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+from click.testing import CliRunner
+from crtube.campaigns import load, parse, run, status
+from crtube.campaigns.store import RUN_COLUMNS, TIMING_COLUMNS, Store
+from crtube.cli.main import cli
+from crtube.controller.metrics import METRICS
+
+QUICK = textwrap.dedent("""
+    [campaign]
+    name = "quick"
+
+    [base.sim]
+    duration = 0.05
+
+    [grid]
+    "sim.seed" = [0, 1]
+    """)
+MIXED = textwrap.dedent("""
+    [campaign]
+    name = "mixed"
+
+    [base.sim]
+    duration = 0.2
+
+    [base.disturbances]
+    u_max = 1.0
+
+    [grid]
+    "disturbances.steps" = [[], [[1, 0.1, 1e4]]]
+    """)
+
+
+def write(tmp_path: Path, text: str, name: str = "c.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def crtube(*args, **kw) -> subprocess.CompletedProcess:
+    return subprocess.run([str(Path(sys.executable).parent / "crtube"), *args], capture_output=True, text=True,
+                          check=False, **kw)
+
+
+# ---- the schema and honest metrics ----------------------------------------------------------
+
+@pytest.mark.campaign
+def test_a_diverged_run_has_no_metrics_and_the_schema_does_not_change(tmp_path):
+    out = run(load(write(tmp_path, MIXED)), tmp_path / "out", workers=1)
+    runs = out.runs.set_index("status")
+    assert set(runs.index) == {"diverged", "tube_violated"}
+    bad, good = runs.loc["diverged"], runs.loc["tube_violated"]
+    assert not bad["valid"] and good["valid"]
+    assert all(pd.isna(bad[m]) for m in METRICS), {m: bad[m] for m in METRICS if not pd.isna(bad[m])}
+    assert not pd.isna(good["settling_time_1"]) or not good["settled_1"]
+    assert bad["t_reached"] == pytest.approx(0.1, abs=1e-3) and "\n" not in bad["message"]
+    schema = pq.read_schema(tmp_path / "out" / "runs.parquet")
+    kinds = {"float": "double", "int": "int64", "bool": "bool", "str": "string"}
+    for name, (kind, _) in RUN_COLUMNS.items():
+        assert str(schema.field(name).type) == kinds[kind], name
+    units = json.loads(schema.metadata[b"crtube.units"])
+    assert units["int_u2"] == "N2.m2.s" and units["settling_time_1"] == "s" and units["t_reached"] == "s"
+
+
+@pytest.mark.campaign
+def test_with_no_completed_run_every_metric_column_is_still_there(tmp_path):
+    text = MIXED.replace('"disturbances.steps" = [[], [[1, 0.1, 1e4]]]', '"disturbances.steps" = [[[1, 0.1, 1e4]]]')
+    run(load(write(tmp_path, text)), tmp_path / "out", workers=1)
+    schema = pq.read_schema(tmp_path / "out" / "runs.parquet")
+    assert set(METRICS) <= set(schema.names)
+    assert str(schema.field("worker_pid").type) == "int64"
+    assert str(schema.field("violation_samples_1").type) == "int64"
+
+
+@pytest.mark.campaign
+def test_zip_labels_name_the_zip_rows(tmp_path):
+    text = QUICK + '[zip]\n"controller.Tp" = [0.2, 0.3]\nlabels = ["fast", "slow"]\n'
+    out = run(load(write(tmp_path, text)), tmp_path / "out", workers=1)
+    assert sorted(out.runs["zip"].unique()) == ["fast", "slow"]
+    m = json.loads((tmp_path / "out" / "manifest.json").read_text())
+    assert m["zip_labels"] == ["fast", "slow"] and m["zip_axes"] == ["controller.Tp"]
+
+
+# ---- the lock -------------------------------------------------------------------------------
+
+def test_a_second_run_on_the_same_folder_is_refused_naming_the_holder(tmp_path):
+    out = tmp_path / "out"
+    with Store(out).locked():
+        result = CliRunner().invoke(cli, ["campaign", "run", str(write(tmp_path, QUICK)), "--out", str(out)])
+    assert result.exit_code == 2, result.output
+    assert result.output.strip().splitlines() == [
+        f"crtube: error: --out: {out} is in use by another crtube campaign run (pid {os.getpid()})"]
+
+
+# ---- damaged files --------------------------------------------------------------------------
+
+@pytest.mark.campaign
+def test_a_truncated_time_series_is_run_again_on_resume(tmp_path):
+    path, out = write(tmp_path, QUICK), tmp_path / "out"
+    first = run(load(path), out, workers=1)
+    part = next((out / "timeseries").glob("run_id=*/part-0.parquet"))
+    part.write_bytes(part.read_bytes()[:100])
+    notes: list[str] = []
+    again = run(load(path), out, workers=1, notify=notes.append)
+    assert again.skipped == 1 and len(notes) == 1 and "damaged" in notes[0]
+    pd.read_parquet(out / "timeseries")  # readable again
+    pd.testing.assert_frame_equal(again.runs.drop(columns=list(TIMING_COLUMNS)),
+                                  first.runs.drop(columns=list(TIMING_COLUMNS)))
+
+
+@pytest.mark.campaign
+@pytest.mark.parametrize("content", [b"\xff\xfe not utf-8", b"{}", b"[1, 2]"])
+def test_a_bad_journal_entry_is_set_aside_in_one_line(tmp_path, content):
+    path, out = write(tmp_path, QUICK), tmp_path / "out"
+    run(load(path), out, workers=1)
+    entry = next((out / "journal").glob("*.json"))
+    entry.write_bytes(content)
+    result = CliRunner().invoke(cli, ["campaign", "run", str(path), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert f"{entry} is not a journal entry" in result.output and "Traceback" not in result.output
+    assert (entry.parent / (entry.name + ".bad")).read_bytes() == content
+    assert status(out)["recorded"] == 2
+
+
+# ---- provenance and extension ---------------------------------------------------------------
+
+@pytest.mark.campaign
+def test_changing_name_or_record_is_refused(tmp_path):
+    path, out = write(tmp_path, QUICK), tmp_path / "out"
+    run(load(path), out, workers=1)
+    for text, message in ((QUICK.replace('"quick"', '"other"'), "holds another campaign"),
+                          (QUICK.replace("[campaign]", "[campaign]\nrecord = false"), "campaign.record")):
+        result = CliRunner().invoke(cli, ["campaign", "run", str(write(tmp_path, text, "d.toml")), "--out", str(out)])
+        assert result.exit_code == 2 and message in result.output, result.output
+
+
+@pytest.mark.campaign
+def test_extending_an_axis_runs_only_the_new_runs_and_drops_the_removed_ones(tmp_path):
+    path, out = write(tmp_path, QUICK), tmp_path / "out"
+    run(load(path), out, workers=1)
+    before = pd.read_parquet(out / "runs.parquet").set_index("run_id")
+    wider = run(load(write(tmp_path, QUICK.replace("[0, 1]", "[0, 1, 2]"), "wider.toml")), out, workers=1)
+    assert wider.skipped == 2 and wider.total == 3
+    after = wider.runs.set_index("run_id")
+    pd.testing.assert_frame_equal(after.loc[before.index].drop(columns=list(TIMING_COLUMNS)),
+                                  before.drop(columns=list(TIMING_COLUMNS)))
+    narrow = run(load(write(tmp_path, QUICK.replace("[0, 1]", "[2]"), "narrow.toml")), out, workers=1)
+    assert narrow.skipped == 1 and len(narrow.runs) == 1
+    st = status(out)
+    assert len(st["orphaned"]) == 2 and st["recorded"] == 1
+    m = json.loads((out / "manifest.json").read_text())
+    assert len(m["invocations"]) == 3 and m["builds"][0]["code_checksum"] == m["code_checksum"]
+    assert m["invocations"][0]["argv"] and m["host"]
+
+
+@pytest.mark.campaign
+def test_set_overrides_the_base_and_is_recorded(tmp_path):
+    out = tmp_path / "out"
+    result = CliRunner().invoke(cli, ["campaign", "run", str(write(tmp_path, QUICK)), "--out", str(out), "--set",
+                                      "sim.duration=0.02"])
+    assert result.exit_code == 0, result.output
+    runs = pd.read_parquet(out / "runs.parquet")
+    assert (runs["sim.duration"] == 0.02).all()
+    assert json.loads((out / "manifest.json").read_text())["overrides"] == ["sim.duration=0.02"]
+
+
+@pytest.mark.campaign
+def test_retry_failed_leaves_no_stale_time_series(tmp_path):
+    path, out = write(tmp_path, MIXED), tmp_path / "out"
+    run(load(path), out, workers=1)
+    again = run(load(path), out, workers=1, retry_failed=True)
+    assert again.skipped == 1
+    parts = {p.parent.name.removeprefix("run_id=") for p in (out / "timeseries").glob("run_id=*/part-0.parquet")}
+    assert parts == set(again.runs.run_id)
+
+
+# ---- plan-time refusals ---------------------------------------------------------------------
+
+@pytest.mark.parametrize("grid,message", [
+    ('"controller.Tp" = {linspace = [-1.7e308, 1.7e308, 3]}', "wider than a float can hold"),
+    ('"controller.Tp" = {random = {low = -1.7e308, high = 1.7e308, n = 2, seed = 0}}', "wider than a float can hold"),
+    ('"sim.seed" = {range = [0, 399, 1]}\n"controller.Tp" = {linspace = [0.2, 0.3, 400]}',
+     "grid: 160000 runs is more than 100000"),
+])
+def test_values_that_would_fail_at_run_time_are_refused_at_plan_time(tmp_path, grid, message):
+    result = CliRunner().invoke(cli, ["campaign", "plan", str(write(tmp_path, f"[grid]\n{grid}\n"))])
+    assert result.exit_code == 2 and message in result.output and len(result.output.splitlines()) == 1, \
+        result.output
+
+
+def test_a_run_whose_record_exceeds_the_budget_is_refused_before_anything_is_written(tmp_path):
+    text = '[campaign]\nmax_record_bytes = 1000\n[base.sim]\nduration = 1.0\n'
+    out = tmp_path / "out"
+    result = CliRunner().invoke(cli, ["campaign", "run", str(write(tmp_path, text)), "--out", str(out)])
+    assert result.exit_code == 2 and "campaign.max_record_bytes: run 0 would write" in result.output
+    assert not out.exists()
+
+
+def test_set_of_an_unknown_field_is_one_line(tmp_path):
+    with pytest.raises(ValueError, match=r"^base\.controller\.nope: unknown field"):
+        parse({}, overrides=["controller.nope=1"])
+    with pytest.raises(ValueError, match=r"^--set 'controller': expected section\.key=value"):
+        parse({}, overrides=["controller"])
+
+
+# ---- one line, not a traceback --------------------------------------------------------------
+
+def test_simulate_refuses_an_unwritable_out_before_running(tmp_path):
+    started = time.monotonic()
+    result = CliRunner().invoke(cli, ["simulate", "--case", "paper1", "--out", "/nonexistent/x.parquet"])
+    assert result.exit_code == 2 and result.output.strip() == \
+        "crtube: error: --out: folder /nonexistent does not exist"
+    assert time.monotonic() - started < 5  # the 10 s case never ran
+
+
+@contextlib.contextmanager
+def small_filesystem(where: Path, size: str = "4m"):
+    """A tmpfs of its own (root may write into any folder, but not into a read-only or full file
+    system); yields a function that remounts it read-only."""
+    where.mkdir()
+    if os.geteuid() != 0 or subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(where)],
+                                           capture_output=True, check=False).returncode != 0:
+        pytest.skip("needs root and mount(8) for a file system of its own")
+    try:
+        yield lambda: subprocess.run(["mount", "-o", "remount,ro", str(where)], check=True)
+    finally:
+        subprocess.run(["umount", "-l", str(where)], check=False)
+
+
+@pytest.mark.campaign
+def test_a_read_only_out_is_one_line(tmp_path):
+    path = write(tmp_path, QUICK)
+    with small_filesystem(tmp_path / "fs") as read_only:
+        out = tmp_path / "fs" / "out"
+        run(load(path), out, workers=1)
+        read_only()
+        result = CliRunner().invoke(cli, ["campaign", "run", str(path), "--out", str(out)])
+        assert result.exit_code == 2 and result.output.strip() == f"crtube: error: --out: {out} is not a writable folder"
+        status_ = CliRunner().invoke(cli, ["campaign", "status", str(out)])
+        assert status_.exit_code == 0 and "2/2 runs recorded" in status_.output
+
+
+@pytest.mark.campaign
+def test_a_full_disk_is_one_line_and_leaves_no_temporary_files(tmp_path):
+    text = QUICK.replace("0.05", "1.0").replace("[base.sim]", "[base.sim]\nrecord_every = 1e-5")
+    path = write(tmp_path, text)
+    with small_filesystem(tmp_path / "fs", size="1m"):
+        out = tmp_path / "fs" / "out"
+        result = CliRunner().invoke(cli, ["campaign", "run", str(path), "--out", str(out), "--workers", "1"])
+        assert result.exit_code == 1, result.output
+        assert result.output.strip().splitlines()[-1].startswith("crtube: error: ") and "No space left" in \
+            result.output and "Traceback" not in result.output
+        assert not [p for p in out.rglob("*") if ".tmp" in p.name]
+
+
+# ---- signals --------------------------------------------------------------------------------
+
+@pytest.mark.campaign
+def test_sigterm_consolidates_and_exits_130_and_kill_9_takes_the_workers_along(tmp_path):
+    text = QUICK.replace('"sim.seed" = [0, 1]', '"sim.seed" = {range = [0, 40, 1]}').replace("0.05", "10.0")
+    path, out = write(tmp_path, text), tmp_path / "out"
+    proc = subprocess.Popen([str(Path(sys.executable).parent / "crtube"), "campaign", "run", str(path), "--out",
+                             str(out), "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    journal = out / "journal"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(list(journal.glob("*.json")) if journal.is_dir() else []) < 2:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "interrupted" in err
+    runs = pd.read_parquet(out / "runs.parquet")
+    assert len(runs) == len(list(journal.glob("*.json"))) >= 2
+    # kill -9 of the coordinator: no worker survives it
+    proc = subprocess.Popen([str(Path(sys.executable).parent / "crtube"), "campaign", "run", str(path), "--out",
+                             str(out), "--workers", "2"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    time.sleep(8)
+    children = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True, check=False)
+    workers = [int(p) for p in children.stdout.split()]
+    assert workers, "the coordinator had started no worker"
+    proc.kill()
+    proc.wait()
+    time.sleep(1)
+    alive = [p for p in workers if Path(f"/proc/{p}").exists() and "Z" not in
+             Path(f"/proc/{p}/stat").read_text().split()[2]]
+    assert alive == []
