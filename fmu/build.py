@@ -128,6 +128,21 @@ def generate_header(guid: str) -> str:
     return "\n".join(lines)
 
 
+def unit_definitions(root: ET.Element, names, units: dict[str, dict[str, int]]) -> None:
+    """<UnitDefinitions> of the units named, each with its SI base-unit exponents (none: dimensionless)."""
+    el = ET.SubElement(root, "UnitDefinitions")
+    for name in sorted(names):
+        ET.SubElement(ET.SubElement(el, "Unit", {"name": name}), "BaseUnit", {k: str(e) for k, e in units[name].items()})
+
+
+def log_categories(root: ET.Element, discard: str) -> None:
+    """<LogCategories> of fmu_core.c, in its order; ``discard`` says when the model discards."""
+    cats = ET.SubElement(root, "LogCategories")
+    for name, text in (("logStatusError", "Calls that return an error, with the variable and value at fault"),
+                       ("logStatusDiscard", discard), ("logCalls", "Every FMI function call (verbose)")):
+        ET.SubElement(cats, "Category", {"name": name, "description": text})
+
+
 def generate_model_description(guid: str, fmi_version: int = 2) -> str:
     """modelDescription.xml for FMI 2.0 or 3.0: the same variables, each version's vocabulary."""
     v3 = fmi_version == 3
@@ -161,15 +176,8 @@ def generate_model_description(guid: str, fmi_version: int = 2) -> str:
             files = ET.SubElement(el, "SourceFiles")
             for f in c_sources(2):
                 ET.SubElement(files, "File", {"name": f})
-    units = ET.SubElement(root, "UnitDefinitions")
-    for name in sorted({v.unit for v in V.VARIABLES if v.unit}):
-        u = ET.SubElement(units, "Unit", {"name": name})
-        ET.SubElement(u, "BaseUnit", {k: str(e) for k, e in V.UNITS[name].items()})
-    cats = ET.SubElement(root, "LogCategories")
-    for name, text in (("logStatusError", "Calls that return an error, with the variable and value at fault"),
-                       ("logStatusDiscard", "DoStep returning Discard when the state stops being finite"),
-                       ("logCalls", "Every FMI function call (verbose)")):
-        ET.SubElement(cats, "Category", {"name": name, "description": text})
+    unit_definitions(root, {v.unit for v in V.VARIABLES if v.unit}, V.UNITS)
+    log_categories(root, "DoStep returning Discard when the state stops being finite")
     ET.SubElement(root, "DefaultExperiment", {"startTime": "0.0", "stopTime": "1.0",
                                               "tolerance": "1e-08", "stepSize": "1e-05"})
     mv = ET.SubElement(root, "ModelVariables")
@@ -217,14 +225,16 @@ def generate_model_description(guid: str, fmi_version: int = 2) -> str:
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
 
-def generate_build_description(fmi_version: int = 3) -> str:
+def generate_build_description(fmi_version: int = 3, model_identifier: str = V.MODEL_NAME,
+                               sources: tuple[str, ...] | None = None) -> str:
     """sources/buildDescription.xml: how another tool compiles sources/. Its schema is FMI 3.0's;
     an FMI 2.0 FMU may ship it beside <SourceFiles>, over which it then takes precedence. It is
-    the one place for a compiler option (-ffp-contract=off, in GCC's and Clang's spelling)."""
+    the one place for a compiler option (-ffp-contract=off, in GCC's and Clang's spelling).
+    The plant's sources unless ``sources`` names others (the controller FMU's)."""
     root = ET.Element("fmiBuildDescription", {"fmiVersion": "3.0"})
-    config = ET.SubElement(root, "BuildConfiguration", {"modelIdentifier": V.MODEL_NAME})
+    config = ET.SubElement(root, "BuildConfiguration", {"modelIdentifier": model_identifier})
     fileset = ET.SubElement(config, "SourceFileSet", {"language": "C99", "compilerOptions": FP_FLAGS})
-    for f in c_sources(fmi_version):
+    for f in sources or c_sources(fmi_version):
         ET.SubElement(fileset, "SourceFile", {"name": f})
     ET.indent(root)
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
@@ -254,7 +264,8 @@ def binary_dir(fmi_version: int = 2) -> tuple[str, str]:
     return (fmpy.platform if fmi_version == 2 else fmpy.platform_tuple), fmpy.sharedLibraryExtension
 
 
-def _write_zip(path: Path, files: dict[str, bytes]) -> None:
+def write_zip(path: Path, files: dict[str, bytes]) -> None:
+    """An FMU (or SSP) archive of ``files`` (name -> bytes), written atomically."""
     # Fixed timestamps and order: the same sources and compiler give the same archive.
     tmp = path.with_name(path.name + f".tmp{os.getpid()}")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
@@ -264,6 +275,20 @@ def _write_zip(path: Path, files: dict[str, bytes]) -> None:
             info.compress_type = zipfile.ZIP_DEFLATED
             zf.writestr(info, files[name])
     os.replace(tmp, path)
+
+
+def compile_library(cc: list[str], sources: list[Path], include_dirs: list[Path], lib: Path) -> None:
+    """Compile C ``sources`` into the shared library ``lib`` with crtube's flags, against the FMI
+    headers; a failure is a BuildError (the compiler's output goes to stderr)."""
+    cmd = [*cc, *CFLAGS, *[f"-I{d}" for d in include_dirs], f"-I{fmi_header_dir()}", *map(str, sources),
+           "-o", str(lib), "-lm"]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    except OSError as exc:
+        raise BuildError(f"crtube: cannot run the C compiler {cc[0]!r}: {exc.strerror} (set CC)") from None
+    if proc.returncode != 0:
+        sys.stderr.write(proc.stderr)
+        raise BuildError(f"crtube: compiling the FMU failed ({' '.join(cmd)})")
 
 
 def build_fmu(out_dir: str | os.PathLike, *, fmi_version: int = 2, cc: list[str] | None = None) -> Path:
@@ -281,22 +306,14 @@ def build_fmu(out_dir: str | os.PathLike, *, fmi_version: int = 2, cc: list[str]
         tmp = Path(tmp_name)
         (tmp / GENERATED_HEADER).write_text(header)
         lib = tmp / (V.MODEL_NAME + suffix)
-        cmd = [*cc, *CFLAGS, f"-I{tmp}", f"-I{C_DIR}", f"-I{fmi_header_dir()}",
-               *[str(C_DIR / f) for f in sources], "-o", str(lib), "-lm"]
-        try:
-            proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-        except OSError as exc:
-            raise BuildError(f"crtube: cannot run the C compiler {cc[0]!r}: {exc.strerror} (set CC)") from None
-        if proc.returncode != 0:
-            sys.stderr.write(proc.stderr)
-            raise BuildError(f"crtube: compiling the FMU failed ({' '.join(cmd)})")
+        compile_library(cc, [C_DIR / f for f in sources], [tmp, C_DIR], lib)
         files = {"modelDescription.xml": xml.encode(), f"binaries/{platform}/{lib.name}": lib.read_bytes(),
                  f"sources/{GENERATED_HEADER}": header.encode()}
         for f in sources + C_HEADERS:
             files[f"sources/{f}"] = (C_DIR / f).read_bytes()
         files["sources/buildDescription.xml"] = generate_build_description(fmi_version).encode()
     fmu = out_dir / FMU_NAME
-    _write_zip(fmu, files)
+    write_zip(fmu, files)
     return fmu
 
 

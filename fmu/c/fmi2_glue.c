@@ -2,8 +2,8 @@
  *
  * Only the FMI 2.0 API lives here: its types, the importer's callbacks (all memory comes from
  * them), the varargs logger and the function names. Modes, logging, instantiation and FMU
- * states are fmu_core.c, shared with the FMI 3.0 interface; the plant's values and checks are
- * instance.c, its physics robot.c.
+ * states are fmu_core.c, shared with the FMI 3.0 interface; a model's values and checks are
+ * the functions of instance.h (the plant's instance.c, the controller's ctl_instance.c).
  */
 #include <string.h>
 
@@ -20,6 +20,11 @@ static void deliver(FmuCore *c, Status status, const char *category, const char 
 #define ENTER(c, call)                               \
     FmuCore *in = (FmuCore *)(c);                    \
     if (!in || fmu_enter(in, (call), __func__) != ST_OK) return fmi2Error
+/* Get or set of a type: a model without variables of it says so (CALL_VALUES_OF_ABSENT_TYPE). */
+#define ENTER_TYPE(c, has, call)                                                                          \
+    FmuCore *in = (FmuCore *)(c);                                                                         \
+    if (!in || fmu_enter(in, in->model->has ? (call) : CALL_VALUES_OF_ABSENT_TYPE, __func__) != ST_OK) \
+    return fmi2Error
 #define RET(expr) return (fmi2Status)(expr)
 
 /* ---- common functions ------------------------------------------------------------------- */
@@ -36,7 +41,6 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                               fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
                               fmi2Boolean visible, fmi2Boolean loggingOn) {
-    (void)fmuResourceLocation;
     (void)visible;
     if (!functions || !functions->allocateMemory || !functions->freeMemory) return NULL;
     FmuAdapter a = {functions->allocateMemory, functions->freeMemory, deliver, (FmuAnyFunction)functions->logger,
@@ -46,7 +50,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                    __func__, (int)fmuType);
         return NULL;
     }
-    return fmu_instantiate(&MODEL, &a, instanceName, fmuGUID, fmuType == fmi2ModelExchange, loggingOn, __func__);
+    return fmu_instantiate(&MODEL, &a, instanceName, fmuGUID, fmuType == fmi2ModelExchange, loggingOn,
+                           fmuResourceLocation, 1, __func__);
 }
 
 void fmi2FreeInstance(fmi2Component c) { fmu_free((FmuCore *)c); }
@@ -92,8 +97,13 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 }
 
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
-    ENTER(c, CALL_GET_VALUES);
+    ENTER_TYPE(c, has_integers, CALL_GET_VALUES);
     RET(model_get_integers(in, vr, nvr, value, __func__));
+}
+
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]) {
+    ENTER_TYPE(c, has_booleans, CALL_GET_VALUES);
+    RET(model_get_booleans(in, vr, nvr, value, sizeof *value, __func__));
 }
 
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
@@ -102,8 +112,13 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 }
 
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[]) {
-    ENTER(c, CALL_SET_VALUES);
+    ENTER_TYPE(c, has_integers, CALL_SET_VALUES);
     RET(model_set_integers(in, vr, nvr, value, __func__));
+}
+
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[]) {
+    ENTER_TYPE(c, has_booleans, CALL_SET_VALUES);
+    RET(model_set_booleans(in, vr, nvr, value, sizeof *value, __func__));
 }
 
 #define NO_VARIABLES(name, value_type)                                                            \
@@ -112,9 +127,7 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
         ENTER(c, CALL_VALUES_OF_ABSENT_TYPE);                                                     \
         RET(fmu_none_of_type(in, nvr, __func__));                                                 \
     }
-NO_VARIABLES(fmi2GetBoolean, fmi2Boolean)
 NO_VARIABLES(fmi2GetString, fmi2String)
-NO_VARIABLES(fmi2SetBoolean, const fmi2Boolean)
 NO_VARIABLES(fmi2SetString, const fmi2String)
 
 /* ---- FMU state -------------------------------------------------------------------------- */

@@ -1,7 +1,8 @@
 /* FMI 3.0 Model Exchange and Co-Simulation interface.
  *
  * Only the FMI 3.0 API: types, the logMessage callback and the function names, over the same
- * instance core (fmu_core.c) and model (instance.c, robot.c) as the FMI 2.0 interface. FMI 3.0
+ * instance core (fmu_core.c) and model (instance.h: the plant's instance.c and robot.c, or the
+ * controller's ctl_instance.c) as the FMI 2.0 interface. FMI 3.0
  * has no memory callbacks, so memory comes from calloc/free. Clocks, configuration mode,
  * event mode in Co-Simulation and scheduled execution are not supported: those calls return
  * fmi3Error with a message. Every fmi3 function is exported.
@@ -20,6 +21,11 @@ static void deliver(FmuCore *c, Status status, const char *category, const char 
 #define ENTER(c, call)                               \
     FmuCore *in = (FmuCore *)(c);                    \
     if (!in || fmu_enter(in, (call), __func__) != ST_OK) return fmi3Error
+/* Get or set of a type: a model without variables of it says so (CALL_VALUES_OF_ABSENT_TYPE). */
+#define ENTER_TYPE(c, has, call)                                                                          \
+    FmuCore *in = (FmuCore *)(c);                                                                         \
+    if (!in || fmu_enter(in, in->model->has ? (call) : CALL_VALUES_OF_ABSENT_TYPE, __func__) != ST_OK) \
+    return fmi3Error
 #define RET(expr) return (fmi3Status)(expr)
 #define UNSUPPORTED(why) RET(fmu_fail(in, "%s: not supported (%s)", __func__, (why)))
 
@@ -42,10 +48,9 @@ fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String in
                                           fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
                                           fmi3InstanceEnvironment instanceEnvironment,
                                           fmi3LogMessageCallback logMessage) {
-    (void)resourcePath;
     (void)visible;
     FmuAdapter a = adapter(instanceEnvironment, logMessage);
-    return fmu_instantiate(&MODEL, &a, instanceName, instantiationToken, 1, loggingOn, __func__);
+    return fmu_instantiate(&MODEL, &a, instanceName, instantiationToken, 1, loggingOn, resourcePath, 0, __func__);
 }
 
 fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
@@ -56,14 +61,14 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
                                          fmi3InstanceEnvironment instanceEnvironment,
                                          fmi3LogMessageCallback logMessage,
                                          fmi3IntermediateUpdateCallback intermediateUpdate) {
-    (void)resourcePath; (void)visible; (void)earlyReturnAllowed; (void)requiredIntermediateVariables;
+    (void)visible; (void)earlyReturnAllowed; (void)requiredIntermediateVariables;
     (void)nRequiredIntermediateVariables; (void)intermediateUpdate;
     FmuAdapter a = adapter(instanceEnvironment, logMessage);
     if (eventModeUsed) { /* hasEventMode="false": the model has no events to handle */
         fmu_refuse(&a, instanceName, loggingOn, "%s: eventModeUsed = true, but this FMU has no event mode", __func__);
         return NULL;
     }
-    return fmu_instantiate(&MODEL, &a, instanceName, instantiationToken, 0, loggingOn, __func__);
+    return fmu_instantiate(&MODEL, &a, instanceName, instantiationToken, 0, loggingOn, resourcePath, 0, __func__);
 }
 
 fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3String instantiationToken,
@@ -140,16 +145,30 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
 
 fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, fmi3Int32 values[],
                         size_t nValues) {
-    ENTER(instance, CALL_GET_VALUES);
+    ENTER_TYPE(instance, has_integers, CALL_GET_VALUES);
     if (check_counts(in, nvr, nValues, __func__) != ST_OK) return fmi3Error;
     RET(model_get_integers(in, vr, nvr, values, __func__));
 }
 
 fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, const fmi3Int32 values[],
                         size_t nValues) {
-    ENTER(instance, CALL_SET_VALUES);
+    ENTER_TYPE(instance, has_integers, CALL_SET_VALUES);
     if (check_counts(in, nvr, nValues, __func__) != ST_OK) return fmi3Error;
     RET(model_set_integers(in, vr, nvr, values, __func__));
+}
+
+fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, fmi3Boolean values[],
+                          size_t nValues) {
+    ENTER_TYPE(instance, has_booleans, CALL_GET_VALUES);
+    if (check_counts(in, nvr, nValues, __func__) != ST_OK) return fmi3Error;
+    RET(model_get_booleans(in, vr, nvr, values, sizeof *values, __func__));
+}
+
+fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
+                          const fmi3Boolean values[], size_t nValues) {
+    ENTER_TYPE(instance, has_booleans, CALL_SET_VALUES);
+    if (check_counts(in, nvr, nValues, __func__) != ST_OK) return fmi3Error;
+    RET(model_set_booleans(in, vr, nvr, values, sizeof *values, __func__));
 }
 
 /* Types this model has no variables of: nothing to get or set. */
@@ -168,7 +187,6 @@ NO_VARIABLES(fmi3GetUInt16, fmi3UInt16)
 NO_VARIABLES(fmi3GetUInt32, fmi3UInt32)
 NO_VARIABLES(fmi3GetInt64, fmi3Int64)
 NO_VARIABLES(fmi3GetUInt64, fmi3UInt64)
-NO_VARIABLES(fmi3GetBoolean, fmi3Boolean)
 NO_VARIABLES(fmi3GetString, fmi3String)
 NO_VARIABLES(fmi3SetFloat32, const fmi3Float32)
 NO_VARIABLES(fmi3SetInt8, const fmi3Int8)
@@ -178,7 +196,6 @@ NO_VARIABLES(fmi3SetUInt16, const fmi3UInt16)
 NO_VARIABLES(fmi3SetUInt32, const fmi3UInt32)
 NO_VARIABLES(fmi3SetInt64, const fmi3Int64)
 NO_VARIABLES(fmi3SetUInt64, const fmi3UInt64)
-NO_VARIABLES(fmi3SetBoolean, const fmi3Boolean)
 NO_VARIABLES(fmi3SetString, const fmi3String)
 
 fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, size_t valueSizes[],

@@ -1,4 +1,5 @@
 /* The model-independent FMU instance; see fmu_core.h. */
+#include <ctype.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -146,8 +147,36 @@ void fmu_refuse(const FmuAdapter *a, const char *name, int logging_on, const cha
     va_end(ap);
 }
 
+static int hex_digit(int ch) { return isdigit(ch) ? ch - '0' : tolower(ch) - 'a' + 10; }
+
+/* The local folder of FMI 2.0's fmuResourceLocation (file:///path, file:/path or
+ * file://host/path, percent-decoded), or FMI 3.0's resourcePath as it is; 0 if it is no such
+ * thing or longer than n. */
+static int resource_folder(const char *location, int is_uri, char *out, size_t n) {
+    const char *p = location;
+    if (is_uri) {
+        if (strncmp(p, "file:", 5) != 0) return 0;
+        p += 5;
+        if (p[0] == '/' && p[1] == '/' && !(p = strchr(p + 2, '/'))) return 0; /* skip the authority */
+        if (p[0] == '/' && isalpha((unsigned char)p[1]) && p[2] == ':') p++; /* file:///C:/... */
+    }
+    size_t k = 0;
+    for (; *p; p++) {
+        int ch = (unsigned char)*p;
+        if (is_uri && ch == '%' && isxdigit((unsigned char)p[1]) && isxdigit((unsigned char)p[2])) {
+            ch = 16 * hex_digit((unsigned char)p[1]) + hex_digit((unsigned char)p[2]);
+            p += 2;
+        }
+        if (k + 1 >= n) return 0;
+        out[k++] = (char)ch;
+    }
+    out[k] = '\0';
+    return 1;
+}
+
 FmuCore *fmu_instantiate(const FmuModel *m, const FmuAdapter *a, const char *name, const char *token,
-                         int model_exchange, int logging_on, const char *fn) {
+                         int model_exchange, int logging_on, const char *resources, int resources_is_uri,
+                         const char *fn) {
     FmuCore tmp;
     provisional(&tmp, a, name, logging_on);
     if (!name || !*name) {
@@ -157,6 +186,16 @@ FmuCore *fmu_instantiate(const FmuModel *m, const FmuAdapter *a, const char *nam
     if (!token || strcmp(token, m->token) != 0) {
         fmu_fail(&tmp, "%s: %s = \"%s\" does not match this binary's \"%s\"", fn, a->token_name,
                  token ? token : "(null)", m->token);
+        return NULL;
+    }
+    if (!(m->interfaces & (model_exchange ? IFACE_ME : IFACE_CS))) {
+        fmu_fail(&tmp, "%s: this FMU offers %s only", fn, model_exchange ? "CoSimulation" : "ModelExchange");
+        return NULL;
+    }
+    char folder[4096];
+    int have_folder = resources && *resources;
+    if (m->load && have_folder && !resource_folder(resources, resources_is_uri, folder, sizeof folder)) {
+        fmu_fail(&tmp, "%s: the resource location \"%s\" is not a local folder", fn, resources);
         return NULL;
     }
     size_t len = strlen(name) + 1;
@@ -174,15 +213,32 @@ FmuCore *fmu_instantiate(const FmuModel *m, const FmuAdapter *a, const char *nam
     c->name = copy;
     c->model_exchange = model_exchange;
     c->token_hash = token_hash(m->token);
+    char why[512];
+    if (m->load && m->load(c, have_folder ? folder : NULL, why, sizeof why)) {
+        fmu_fail(c, "%s: %s", fn, why);
+        fmu_free(c);
+        return NULL;
+    }
     fmu_reset(c);
     return c;
 }
 
 void fmu_free(FmuCore *c) {
     if (!c) return;
+    if (c->model && c->model->release) c->model->release(c);
     void (*release)(void *) = c->adapter.release;
     release(c->name);
     release(c);
+}
+
+void *fmu_allocate(FmuCore *c, size_t n, size_t size) {
+    void *p = n && size ? c->adapter.allocate(n, size) : NULL;
+    if (p) memset(p, 0, n * size);
+    return p;
+}
+
+void fmu_release(FmuCore *c, void *p) {
+    if (p) c->adapter.release(p);
 }
 
 void fmu_reset(FmuCore *c) {
@@ -216,7 +272,7 @@ static Status check_state(FmuCore *c, const unsigned char *bytes, const char *wh
         return fmu_fail(c, "%s: %s refused: last_successful_time = %g is not finite", fn, what,
                         h.last_successful_time);
     char why[256];
-    if (c->model->state_problem(bytes + sizeof h, h.mode, why, sizeof why))
+    if (c->model->state_problem(c, bytes + sizeof h, h.mode, why, sizeof why))
         return fmu_fail(c, "%s: %s refused: %s", fn, what, why);
     return ST_OK;
 }

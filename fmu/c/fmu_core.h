@@ -85,15 +85,26 @@ typedef struct {
     const char *token_name;  /* the API's name for the GUID argument, for messages */
 } FmuAdapter;
 
+/* The interfaces a model offers (FmuModel.interfaces). */
+enum { IFACE_ME = 1 << 0, IFACE_CS = 1 << 1 };
+
 typedef struct {
     const char *token; /* the GUID (FMI 2.0) or instantiation token (FMI 3.0) of the model description */
+    unsigned interfaces; /* IFACE_ME | IFACE_CS: an instance of another interface is refused */
     size_t instance_size;
     size_t state_offset, state_size;
     size_t n_states;
+    int has_integers, has_booleans; /* else get/set of that type is CALL_VALUES_OF_ABSENT_TYPE */
+    /* Optional: read what the model keeps in the FMU's resources/ folder, once per instance,
+     * before the first reset. resources is a local folder path (NULL if the importer gave none).
+     * Returns 0, or 1 with what is wrong written to why; memory only through fmu_allocate. */
+    int (*load)(FmuCore *c, const char *resources, char *why, size_t n);
+    void (*release)(FmuCore *c); /* optional: gives back what load took, before the instance goes */
     void (*reset)(FmuCore *c); /* start values; the instance is zeroed before the first */
-    /* 0 if the model's part of a snapshot is one that calls could have reached in mode; else 1,
-     * with what is wrong (naming the field) written to why. The bytes need not be aligned. */
-    int (*state_problem)(const void *state, unsigned mode, char *why, size_t n);
+    /* 0 if the model's part of a snapshot is one that calls could have reached in mode in the
+     * instance c (whose own state is not changed); else 1, with what is wrong (naming the field)
+     * written to why. The bytes need not be aligned. */
+    int (*state_problem)(const FmuCore *c, const void *state, unsigned mode, char *why, size_t n);
 } FmuModel;
 
 struct FmuCore {
@@ -107,13 +118,29 @@ struct FmuCore {
     double last_successful_time;
 };
 
-/* NULL, logged, if an argument is wrong or memory is short. */
+/* NULL, logged, if an argument is wrong, the model cannot read its resources or memory is short.
+ * resources: FMI 2.0's fmuResourceLocation (a file: URI, resources_is_uri = 1) or FMI 3.0's
+ * resourcePath (a local path, 0); NULL or empty if the importer gave none. */
 FmuCore *fmu_instantiate(const FmuModel *m, const FmuAdapter *a, const char *name, const char *token,
-                         int model_exchange, int logging_on, const char *fn);
+                         int model_exchange, int logging_on, const char *resources, int resources_is_uri,
+                         const char *fn);
 /* Logs a refused instantiation that the adapter finds wrong before fmu_instantiate. */
 void fmu_refuse(const FmuAdapter *a, const char *name, int logging_on, const char *fmt, ...);
 void fmu_free(FmuCore *c);
 void fmu_reset(FmuCore *c);
+/* Memory through the importer's functions (zeroed), for a model's load. */
+void *fmu_allocate(FmuCore *c, size_t n, size_t size);
+void fmu_release(FmuCore *c, void *p);
+
+/* Boolean values cross the two APIs as different types (fmi2Boolean is an int, fmi3Boolean a
+ * bool): the glue passes the array with the size of one element. */
+static inline int fmu_boolean_at(const void *values, size_t size, size_t k) {
+    return size == sizeof(int) ? ((const int *)values)[k] != 0 : ((const unsigned char *)values)[k] != 0;
+}
+static inline void fmu_boolean_put(void *values, size_t size, size_t k, int value) {
+    if (size == sizeof(int)) ((int *)values)[k] = value != 0;
+    else ((unsigned char *)values)[k] = (unsigned char)(value != 0);
+}
 
 void fmu_log(FmuCore *c, Status status, unsigned category, const char *fmt, ...);
 Status fmu_fail(FmuCore *c, const char *fmt, ...); /* logs in logStatusError, returns ST_ERROR */

@@ -113,7 +113,8 @@ static Status check_parameters(FmuCore *c, const char *fn) {
 /* Whether calls could have reached this state in mode: every value that the checks of a set or
  * a step keep finite is finite (an output is not checked: its cache may hold an overflow), the
  * flags are 0 or 1, and after initialization the parameters are inside their bounds. */
-static int state_problem(const void *bytes, unsigned mode, char *why, size_t n) {
+static int state_problem(const FmuCore *c, const void *bytes, unsigned mode, char *why, size_t n) {
+    (void)c;
     PlantState s;
     memcpy(&s, bytes, sizeof s);
     for (int k = 0; k < CRT_N_REAL; k++)
@@ -133,6 +134,8 @@ static int state_problem(const void *bytes, unsigned mode, char *why, size_t n) 
 
 const FmuModel MODEL = {
     .token = CRT_GUID,
+    .interfaces = IFACE_ME | IFACE_CS,
+    .has_integers = 1,
     .instance_size = sizeof(Plant),
     .state_offset = offsetof(Plant, s),
     .state_size = sizeof(PlantState),
@@ -233,6 +236,19 @@ Status model_set_integers(FmuCore *c, const unsigned vr[], size_t n, const int v
     for (size_t k = 0; k < n; k++) s->i[vr[k] - CRT_INTEGER_VR0] = values[k];
     invalidate(s);
     return ST_OK;
+}
+
+/* The plant has no Boolean variables: fmi2_glue.c and fmi3_glue.c do not call these
+ * (FmuModel.has_booleans = 0). */
+Status model_get_booleans(FmuCore *c, const unsigned vr[], size_t n, void *values, size_t size, const char *fn) {
+    (void)vr; (void)values; (void)size;
+    return fmu_none_of_type(c, n, fn);
+}
+
+Status model_set_booleans(FmuCore *c, const unsigned vr[], size_t n, const void *values, size_t size,
+                          const char *fn) {
+    (void)vr; (void)values; (void)size;
+    return fmu_none_of_type(c, n, fn);
 }
 
 /* ---- Model Exchange --------------------------------------------------------------------- */

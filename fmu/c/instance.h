@@ -1,6 +1,8 @@
 /* What a model offers the FMI glue (fmi2_glue.c, fmi3_glue.c) beside its FmuModel; the plant
- * implements it in instance.c. The behaviour on bad input that docs/fmu.md tabulates lives
- * there, once for both FMI versions.
+ * implements it in instance.c, the controller in controller/c/ctl_instance.c. The behaviour on
+ * bad input that docs/fmu.md tabulates lives there, once for both FMI versions. A model without
+ * Model Exchange (FmuModel.interfaces) still defines its functions: the call table of
+ * fmu_core.c refuses them before they are reached.
  *
  * Each function takes the instance's FmuCore, whose mode fmu_enter has checked against the
  * call, and the API function's name for messages.
@@ -22,6 +24,10 @@ Status model_get_reals(FmuCore *c, const unsigned vr[], size_t n, double values[
 Status model_set_reals(FmuCore *c, const unsigned vr[], size_t n, const double values[], const char *fn);
 Status model_get_integers(FmuCore *c, const unsigned vr[], size_t n, int values[], const char *fn);
 Status model_set_integers(FmuCore *c, const unsigned vr[], size_t n, const int values[], const char *fn);
+/* values: n Booleans of size bytes each (fmu_boolean_at, fmu_boolean_put). */
+Status model_get_booleans(FmuCore *c, const unsigned vr[], size_t n, void *values, size_t size, const char *fn);
+Status model_set_booleans(FmuCore *c, const unsigned vr[], size_t n, const void *values, size_t size,
+                          const char *fn);
 
 double model_time(const FmuCore *c);
 Status model_set_time(FmuCore *c, double t, const char *fn);

@@ -1,5 +1,7 @@
 /* Physics of the planar two-section continuum robot; see robot.h and docs/plant-model.md. */
 #include <math.h>
+#include <stddef.h>
+
 #include "robot.h"
 
 /* Results must not depend on fused multiply-add. The build passes -ffp-contract=off; these
@@ -141,24 +143,34 @@ void robot_stiffness(const RobotParams *p, const double th[2], double K[2]) {
     stiffness_from_kernels(p, th[0], th[1], &k1, &k2, K);
 }
 
-int robot_acceleration(const RobotParams *p, const double th[2], const double om[2],
-                       const double F[2], double acc[2]) {
-    /* One kernel evaluation per joint serves M, C and K: this is the hot path of every step. */
+/* M, and the accelerations for generalised force F (F = NULL: none): the hot path of every step,
+ * one kernel evaluation per joint serving M, C and K. Returns 0, or -1 if M is singular. */
+static int dynamics(const RobotParams *p, const double th[2], const double om[2], const double F[2],
+                    double acc[2], double M[3]) {
     RobotKernel k1, k2;
-    double M[3], dM[5], C[2], K[2];
+    double dM[5], C[2], K[2];
     robot_kernel(th[0], &k1);
     kernel_shape(th[1], &k2);
     mass_from_kernels(p, th[1], &k1, &k2, M);
     gradient_from_kernels(p, th[1], &k1, &k2, dM);
     coriolis_from_gradient(dM, om, C);
     stiffness_from_kernels(p, th[0], th[1], &k1, &k2, K);
-    double r0 = F[0] - C[0] - K[0] - p->b1 * om[0];
-    double r1 = F[1] - C[1] - K[1] - p->b2 * om[1];
+    double r0 = (F ? F[0] : 0.0) - C[0] - K[0] - p->b1 * om[0];
+    double r1 = (F ? F[1] : 0.0) - C[1] - K[1] - p->b2 * om[1];
     double det = M[0] * M[2] - M[1] * M[1];
-    if (!(det > 0.0)) return -1;
     acc[0] = (M[2] * r0 - M[1] * r1) / det;
     acc[1] = (M[0] * r1 - M[1] * r0) / det;
-    return 0;
+    return det > 0.0 ? 0 : -1;
+}
+
+int robot_acceleration(const RobotParams *p, const double th[2], const double om[2],
+                       const double F[2], double acc[2]) {
+    double M[3];
+    return dynamics(p, th, om, F, acc, M);
+}
+
+int robot_drift(const RobotParams *p, const double th[2], const double om[2], double f[2], double M[3]) {
+    return dynamics(p, th, om, NULL, f, M);
 }
 
 void robot_tip(const RobotParams *p, const double th[2], double *x, double *z) {

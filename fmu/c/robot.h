@@ -43,6 +43,11 @@ void robot_stiffness(const RobotParams *p, const double th[2], double K[2]);
 int robot_acceleration(const RobotParams *p, const double th[2], const double om[2],
                        const double F[2], double acc[2]);
 
+/* The drift f = -M^-1 (C + K + D om) and M (entries M11, M12, M22), from one kernel evaluation:
+ * what a model-based controller needs (controller/c/ctl_law.c, with its own parameters).
+ * Returns 0, or -1 if M is singular (f is then not finite). */
+int robot_drift(const RobotParams *p, const double th[2], const double om[2], double f[2], double M[3]);
+
 /* Tip of section 2 in the x-z plane [m]. */
 void robot_tip(const RobotParams *p, const double th[2], double *x, double *z);
 
