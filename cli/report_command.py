@@ -12,13 +12,24 @@ from .errors import reported_errors
 
 @campaign.command("report")
 @click.argument("out", type=click.Path(file_okay=False, path_type=Path))
-@click.option("--metric", "metrics", multiple=True, help="Metric to summarise (repeatable; default: a standard set).")
-@click.option("--overlay", multiple=True, help="run_id (or prefix) whose error to overlay in overlay.png (repeatable).")
+@click.option("--metric", "metrics", multiple=True,
+              help="Metric (a column of runs.parquet) to summarise and draw (repeatable; default: a standard set).")
+@click.option("--overlay", multiple=True,
+              help="run_id (or a unique prefix) to draw in overlay.png: tracking, error in its tube, torque "
+                   "(repeatable).")
 def report_cmd(out, metrics, overlay):
-    """Summary table grouped by the swept axes, and PNG figures in OUT/report/."""
+    """Summary by axis, one figure per metric (PNG at 300 dpi and SVG) and OUT/report/index.html.
+
+    No axis is averaged over but a replicate one (sim.seed, or random values), and that only
+    with its spread; runs that did not complete are counted, never averaged."""
+    import pandas as pd
     from crtube.campaigns import report
     with reported_errors():
         r = report.report(out, metrics=metrics or None, overlay=overlay)
-        click.echo(r.table.to_string())
+        counts = ", ".join(f"{n} {s}" for s, n in r.counts.items() if n)
+        click.echo(f"{sum(r.counts.values())} runs: {counts}")
+        with pd.option_context("display.width", 200, "display.max_columns", None):
+            click.echo(r.summary.to_string(index=False))
         for p in r.figures:
-            click.echo(f"crtube: wrote {p}", err=True)
+            click.echo(f"crtube: wrote {p} and {p.with_suffix('.svg').name}", err=True)
+        click.echo(f"crtube: wrote {r.html}", err=True)
