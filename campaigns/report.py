@@ -560,7 +560,7 @@ class _Drawing:
                     ax.text(pos, 0.02, note, transform=ax.get_xaxis_transform(), rotation=90, fontsize=5.5,
                             ha="center", va="bottom", color="0.15")
         ax.axhline(0, color="0.3", lw=0.6)
-        ax.margins(y=0.12)
+        ax.margins(y=0.12 if self.aggregated else 0.2)
         ax.set_xticks(range(len(levels)), [_wrap(x.label(v)) for v in levels] if x else ["all runs"])
         ax.set_xlim(-0.6, len(levels) - 0.4)
 
