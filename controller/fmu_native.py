@@ -1,0 +1,577 @@
+"""The controller as a native FMU: crtube's control laws in C, CrtubeController.fmu.
+
+FMI 2.0 or 3.0 co-simulation, self-contained: the binary needs libc and libm only, and the FMU
+carries its C sources with a buildDescription.xml so other platforms can compile it. The law
+(controller/c/ctl_law.c) follows controller/law.py operation for operation; its nominal model
+is the plant's own C physics (fmu/c/robot.c) with the controller's model parameters. The
+instance behind the FMI glue is controller/c/ctl_instance.c, on the plant's instance core.
+
+Generated here at build time, like the plant's variable table generates its header:
+- ``crtube_law_layout.h`` from controller/layouts.py (the parameter vector, the monitor, the
+  memory, the law and boundary codes) and the reference kinds of controller/references.py: the
+  C law and the Python law index the same vectors through the same names;
+- ``crtube_controller_variables.h`` and ``modelDescription.xml`` from ``VARIABLES`` below.
+
+The binary depends on the sources and the variable table only, so one binary (and one
+instantiation token) serves every parameter set: an export puts the scenario's values into
+the model description's start attributes and into ``resources/start_values.txt``, which the
+binary reads when it is instantiated. A table reference's spline travels in
+``resources/reference_table.txt``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import struct
+import tempfile
+import uuid
+import xml.etree.ElementTree as ET
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from crtube.fmu import build
+from crtube.fmu import variables as plant_variables
+
+from . import law, references
+from .jit import cache_root
+from .layouts import Boundary, Law, Memory, ModelParam, Monitor, Param
+from .scenario import Scenario
+
+MODEL_IDENTIFIER = "CrtubeController"
+FMU_NAME = MODEL_IDENTIFIER + ".fmu"
+FMI_VERSIONS = build.FMI_VERSIONS
+C_DIR = Path(__file__).resolve().parent / "c"
+LAW_SOURCES = ("ctl_law.c", "ctl_reference.c")      # the law and the reference: no FMI in them
+LAW_HEADERS = ("ctl_law.h", "ctl_reference.h")
+INSTANCE_SOURCE = "ctl_instance.c"
+SHARED_SOURCES = ("robot.c", "fmu_core.c")          # from the plant's fmu/c
+SHARED_HEADERS = ("robot.h", "fmu_core.h", "instance.h")
+LAYOUT_HEADER = "crtube_law_layout.h"
+VARIABLES_HEADER = "crtube_controller_variables.h"
+START_FILE = "start_values.txt"
+TABLE_FILE = "reference_table.txt"
+MAX_CORNERS = 8      # step-ramp corners a controller FMU takes
+MAX_COMPONENTS = 8   # multisine components
+
+
+def c_sources(fmi_version: int) -> tuple[str, ...]:
+    return SHARED_SOURCES + LAW_SOURCES + (INSTANCE_SOURCE, build.C_GLUE[fmi_version])
+
+
+def _source_path(name: str) -> Path:
+    return C_DIR / name if (C_DIR / name).is_file() else build.C_DIR / name
+
+
+# ---- the variable table ------------------------------------------------------------------------
+
+INDEPENDENT, INPUT, OUTPUT, PARAMETER = "independent", "input", "output", "parameter"
+REAL, INTEGER, BOOLEAN = "Real", "Integer", "Boolean"
+UNITS = {**plant_variables.UNITS, "1": {}, "1/s": {"s": -1}, "1/s2": {"s": -2}}
+
+
+@dataclass(frozen=True)
+class Variable:
+    name: str
+    kind: str
+    type: str
+    unit: str | None  # None only for Integers and Booleans, which FMI gives no unit
+    description: str
+    min: float | None = None
+    max: float | None = None
+    min_exclusive: bool = False
+    max_exclusive: bool = False
+
+    def _plant_style(self) -> plant_variables.Variable:
+        return plant_variables.Variable(self.name, self.kind, self.unit, self.description,
+                                        integer=self.type == INTEGER, min=self.min, max=self.max,
+                                        min_exclusive=self.min_exclusive, max_exclusive=self.max_exclusive)
+
+    @property
+    def bounds_problem(self) -> str:
+        return self._plant_style().bounds_problem
+
+    @property
+    def bounded(self) -> bool:
+        return self.min is not None or self.max is not None
+
+
+def _codes(enum) -> str:
+    return ", ".join(f"{m.value} {m.name}" for m in enum)
+
+
+def _table() -> tuple[Variable, ...]:
+    pos: dict[str, Any] = {"min": 0.0, "min_exclusive": True}
+    nonneg: dict[str, Any] = {"min": 0.0}
+
+    def real(kind, name, unit, text, **b):
+        return Variable(name, kind, REAL, unit, text, **b)
+
+    def par(name, unit, text, **b):
+        return real(PARAMETER, name, unit, text, **b)
+
+    def whole(name, text, lo, hi):
+        return Variable(name, PARAMETER, INTEGER, None, text, min=lo, max=hi)
+
+    joints = (1, 2)
+    v: list[Variable] = [real(INDEPENDENT, "time", "s", "Simulation time")]
+    for i in joints:
+        v.append(real(INPUT, f"theta{i}", "rad", f"Measured bending angle of section {i}"))
+    for i in joints:
+        v.append(real(INPUT, f"omega{i}", "rad/s", f"Measured bending rate of section {i}"))
+    for prefix, unit, what in (("yr", "rad", "y_r"), ("dyr", "rad/s", "d y_r/dt"), ("ddyr", "rad/s2", "d2 y_r/dt2")):
+        v += [real(INPUT, f"{prefix}{i}", unit, f"Reference {what}, joint {i} (used when use_reference_inputs)")
+              for i in joints]
+    v += [real(OUTPUT, f"tau{i}", "N.m", f"Actuator torque on section {i}") for i in joints]
+    monitor = {"e": ("rad", "Tracking error theta - y_r"), "b_lo": ("rad", "Lower bound of the tube"),
+               "b_hi": ("rad", "Upper bound of the tube"), "eps": ("1", "Transformed error (e - b_lo)/(b_hi - b_lo)"),
+               "z": ("1", "Error transformation ln(eps/(1 - eps))"),
+               "s": ("1/s", "Sliding variable (computed_torque_pd, pt_smc: rad/s)")}
+    for m in Monitor:
+        if m.name == "mu":
+            v.append(real(OUTPUT, "mu", "1/s", "Prescribed-time gain"))
+        elif not m.name.startswith("violated"):
+            unit, text = monitor[m.name[:-1]]
+            v.append(real(OUTPUT, m.name, unit, f"{text}, joint {m.name[-1]}"))
+    v += [
+        par("Tp", "s", "Prescribed time of the gain mu = sigma/(Tp - t)", **pos),
+        par("sigma", "1", "Gain numerator: mu = sigma/(Tp - t)", **pos),
+        par("delta", "1/s", "mu after Tp", **pos),
+        par("mu_max", "1/s", "Cap of mu before Tp", **pos),
+        par("mu_const", "1/s", "The constant mu of const_mu", **pos),
+        par("gamma_a", "1/s", "Gain on s, (mu + gamma) s, gamma the mean of gamma_a and gamma_c", **nonneg),
+        par("gamma_c", "1/s", "See gamma_a", **nonneg),
+        par("Gamma_a", "1", "Actor learning rate: dW_a/dt = -Gamma_a mu (W_a - W_c)", **nonneg),
+        par("Gamma_c", "1", "Critic learning rate: dW_c/dt = -Gamma_c (Phi s' + mu W_c)", **nonneg),
+        par("rho", "1", "Width of the RBF activations exp(-|s - m_k|^2/rho^2)", **pos),
+        par("s_scale", "s", "Scale of s at the network's input", **nonneg),
+        par("q0_1", "1", "Tube: q0 of csch(q0 + alpha t/(Tc - t)), joint 1 (funnel: rho0 [rad])", **pos),
+        par("q0_2", "1", "As q0_1, joint 2", **pos),
+        par("q_inf", "rad", "Final size of the tube (funnel): q after Tc", **pos),
+        par("alpha", "1", "Rate of the tube: csch(q0 + alpha t/(Tc - t)) + q_inf", **pos),
+        par("Tc", "s", "Time at which the tube reaches q_inf", **pos),
+        par("lambda_lo", "1", "Lower bound at -lambda_lo q (shifted by sign(e(0)) (q - q_inf))", **pos),
+        par("lambda_hi", "1", "Upper bound at +lambda_hi q (shifted likewise)", **pos),
+        par("eps_min", "1", "The transformed error is clamped into (eps_min, 1 - eps_min)",
+            min=0.0, min_exclusive=True, max=0.5, max_exclusive=True),
+        par("funnel_a", "1/s", "Decay rate of the funnel (rho0 - q_inf) exp(-funnel_a t) + q_inf", **pos),
+        par("kp", "1/s2", "computed_torque_pd: proportional gain", **pos),
+        par("kd", "1/s", "computed_torque_pd: derivative gain", **pos),
+        par("smc_lambda", "1/s", "pt_smc: sliding surface s = de + smc_lambda e", **pos),
+        par("smc_T", "s", "pt_smc: predefined time of the reaching law", **pos),
+        par("smc_p", "1", "pt_smc: exponent of the reaching law", **pos),
+        par("smc_k", "1/s", "pt_smc: linear term -smc_k s of the reaching law", **nonneg),
+        par("smc_phi", "rad/s", "pt_smc: boundary layer, tanh(s/smc_phi) for sign(s)", **pos),
+        par("yr_offset1", "rad", "Reference: y_r of joint 1 before the shape is added (sine, step_ramp, multisine)"),
+        par("yr_offset2", "rad", "As yr_offset1, joint 2"),
+        par("sine_amplitude", "rad", "Reference sine: y_r = offset + amplitude sin(omega t)"),
+        par("sine_omega", "rad/s", "Reference sine: angular frequency"),
+        *(par(f"ramp_corner{j + 1}", "s", f"Reference step_ramp: time of corner {j + 1} (the first ramp_corners)")
+          for j in range(MAX_CORNERS)),
+        *(par(f"ramp_slope{j + 1}", "rad/s", f"Reference step_ramp: slope on segment {j + 1} (ramp_corners + 1)")
+          for j in range(MAX_CORNERS + 1)),
+        *(par(f"multisine_{what}{j + 1}", unit, f"Reference multisine: {what} of component {j + 1}")
+          for j in range(MAX_COMPONENTS)
+          for what, unit in (("amplitude", "rad"), ("omega", "rad/s"), ("phase", "rad"))),
+        par("min_jerk_start1", "rad", "Reference min_jerk: y_r of joint 1 before t0"),
+        par("min_jerk_start2", "rad", "As min_jerk_start1, joint 2"),
+        par("min_jerk_stop1", "rad", "Reference min_jerk: y_r of joint 1 from t0 + duration on"),
+        par("min_jerk_stop2", "rad", "As min_jerk_stop1, joint 2"),
+        par("min_jerk_t0", "s", "Reference min_jerk: when the move starts"),
+        par("min_jerk_duration", "s", "Reference min_jerk: how long the move takes", **pos),
+    ]
+    for p in plant_variables.PLANT_PARAMETERS:  # the nominal model: the plant's parameters and bounds
+        if not p.integer:
+            v.append(Variable(f"model_{p.name}", PARAMETER, REAL, p.unit, f"Nominal model: {p.description}",
+                              min=p.min, max=p.max, min_exclusive=p.min_exclusive, max_exclusive=p.max_exclusive))
+    v += [
+        whole("law", f"Control law: {_codes(Law)} (docs/controller.md)", 0, len(Law) - 1),
+        whole("boundary", f"Boundary: {_codes(Boundary)}", 0, len(Boundary) - 1),
+        whole("neurons", "RBF neurons, centres evenly on [-1, 1] (1, 1)", 1, law.MAX_NEURONS),
+        whole("reference_kind", "Reference: " + ", ".join(f"{c} {k}" for k, c in references.KINDS.items())
+              + " (table: resources/" + TABLE_FILE + ")", 0, len(references.KINDS) - 1),
+        whole("ramp_corners", "Reference step_ramp: number of corners", 0, MAX_CORNERS),
+        whole("multisine_components", "Reference multisine: number of components", 0, MAX_COMPONENTS),
+    ]
+    mounting = plant_variables.by_name("mounting")
+    v.append(whole("model_mounting", f"Nominal model: {mounting.description}", int(mounting.min or 0),
+                   int(mounting.max or 0)))
+    v += [
+        Variable("violated", OUTPUT, BOOLEAN, None, "The error is outside the tube on a joint (raw eps not in (0, 1))"),
+        Variable("q0_auto", PARAMETER, BOOLEAN, None,
+                 "q0 = asinh(1/|e(0)|) per joint (funnel: rho0 with e(0) halfway to its wall), decided at "
+                 "exitInitializationMode; q0_1 and q0_2 are then unused"),
+        Variable("use_reference_inputs", PARAMETER, BOOLEAN, None,
+                 "true: y_r and its derivatives are the inputs yr*, dyr*, ddyr*; false: the reference parameters"),
+    ]
+    return tuple(v)
+
+
+VARIABLES = _table()
+_TYPE_ORDER = {REAL: 0, INTEGER: 1, BOOLEAN: 2}
+ORDERED = tuple(sorted(VARIABLES, key=lambda v: _TYPE_ORDER[v.type]))  # stable: table order within a type
+
+
+def value_references() -> dict[str, int]:
+    """Reals from 0 in table order, then the Integers, then the Booleans."""
+    return {v.name: i for i, v in enumerate(ORDERED)}
+
+
+def by_name(name: str) -> Variable:
+    return next(v for v in VARIABLES if v.name == name)
+
+
+# Param fields the exitInitializationMode computes rather than reads (Scenario.controller_vector)
+RESOLVED_PARAMS = ("q0_1", "q0_2", "sign_1", "sign_2")
+
+
+# ---- generated C headers -----------------------------------------------------------------------
+
+def _enum(prefix: str, members: Iterable[tuple[str, int]], count: str | None) -> list[str]:
+    items = [f"{prefix}{name} = {value}" for name, value in members]
+    if count:
+        items.append(f"{count} = {len(items)}")
+    return ["enum {", *[f"    {x}," for x in items], "};", ""]
+
+
+def layout_header() -> str:
+    """crtube_law_layout.h: the law's vectors as controller/layouts.py lays them out."""
+    memory = [(m.name, m.value) for m in Memory]
+    lines = ["/* Generated by crtube from controller/layouts.py and controller/references.py. Do not edit. */",
+             "#ifndef CRTUBE_LAW_LAYOUT_H", "#define CRTUBE_LAW_LAYOUT_H", "",
+             *_enum("LAW_", ((m.name, m.value) for m in Law), "N_LAW"),
+             *_enum("BOUNDARY_", ((m.name, m.value) for m in Boundary), "N_BOUNDARY"),
+             "/* the parameter vector (Param) */", *_enum("P_", ((m.name, m.value) for m in Param), "N_PARAM"),
+             "/* the monitor (Monitor) */", *_enum("MON_", ((m.name, m.value) for m in Monitor), "N_MONITOR"),
+             "/* the memory (Memory): fixed fields, then the actor and the critic weights from MEM_WEIGHTS */",
+             *_enum("MEM_", memory, None),
+             "/* the nominal model's parameter vector (ModelParam) */",
+             *_enum("MP_", ((m.name, m.value) for m in ModelParam), "N_MODEL_PARAM"),
+             "/* reference kinds (controller/references.py) */",
+             *_enum("REF_", ((k.upper(), c) for k, c in references.KINDS.items()), "N_REF_KIND"),
+             f"#define MAX_NEURONS {law.MAX_NEURONS}", "", "#endif", ""]
+    return "\n".join(lines)
+
+
+_KIND_C = {INDEPENDENT: "KIND_INDEPENDENT", INPUT: "KIND_INPUT", OUTPUT: "KIND_OUTPUT", PARAMETER: "KIND_PARAMETER"}
+
+
+def _c_double(x: float) -> str:
+    return repr(float(x))
+
+
+def variables_header_body() -> str:
+    """crtube_controller_variables.h without its token: what the token is hashed from."""
+    vrs = value_references()
+    names = [v.name for v in ORDERED]
+    missing = [p.name for p in Param if p.name not in vrs and p.name not in RESOLVED_PARAMS]
+    if missing:
+        raise build.BuildError(f"crtube: controller FMU: Param.{missing[0]} has no variable in fmu_native.VARIABLES")
+    for first, count in (("ramp_corner1", MAX_CORNERS), ("ramp_slope1", MAX_CORNERS + 1),
+                         ("multisine_amplitude1", MAX_COMPONENTS)):
+        base = first.rstrip("1")
+        assert all(vrs[f"{base}{j + 1}"] == vrs[first] + j * (3 if base.startswith("multisine") else 1)
+                   for j in range(count)), first
+    bounded = [v for v in ORDERED if v.bounded]
+    monitored = [m for m in Monitor if m.name in vrs]
+    ints = [v for v in ORDERED if v.type == INTEGER]
+    bools = [v for v in ORDERED if v.type == BOOLEAN]
+    n_ref = max(3 + MAX_CORNERS + MAX_CORNERS + 1, 3 + 3 * MAX_COMPONENTS, 6)
+
+    def bound(v: Variable) -> str:
+        lo = "-DBL_MAX" if v.min is None else _c_double(v.min)
+        hi = "DBL_MAX" if v.max is None else _c_double(v.max)
+        return (f'    {{VR_{v.name}, {lo}, {hi}, {int(v.min_exclusive)}, {int(v.max_exclusive)}, '
+                f'"{v.bounds_problem}"}},')
+
+    lines = [
+        "#include <float.h>", "", f'#include "{LAYOUT_HEADER}"', "",
+        f"#define CTL_N_VARIABLES {len(ORDERED)}",
+        f"#define CTL_N_REAL {len(ORDERED) - len(ints) - len(bools)}",
+        f"#define CTL_INTEGER_VR0 {vrs[ints[0].name]}",
+        f"#define CTL_BOOLEAN_VR0 {vrs[bools[0].name]}", "",
+        "enum { " + ", ".join(f"{k} = {i}" for i, k in enumerate(_KIND_C.values())) + " };", "",
+        *[f"#define VR_{v.name} {vrs[v.name]}" for v in ORDERED], "",
+        "static const unsigned char CTL_KIND[CTL_N_VARIABLES] = {" + ", ".join(_KIND_C[v.kind] for v in ORDERED)
+        + "};",
+        "static const char *const CTL_NAME[CTL_N_VARIABLES] = {" + ", ".join(f'"{n}"' for n in names) + "};", "",
+        "/* Bounds of the parameters; the text is what a value outside them is told. */",
+        "typedef struct {", "    unsigned vr;", "    double min, max;",
+        "    unsigned char min_exclusive, max_exclusive;", "    const char *problem;", "} CtlBound;",
+        f"#define CTL_N_BOUNDED {len(bounded)}",
+        "static const CtlBound CTL_BOUNDS[CTL_N_BOUNDED] = {", *map(bound, bounded), "};", "",
+        "/* Where each entry of the law's parameter vector comes from (CTL_RESOLVED: computed at",
+        " * exitInitializationMode from e(0)), and each of the nominal model's. */",
+        "#define CTL_RESOLVED 0xffffffffu",
+        "static const unsigned CTL_PARAM_VR[N_PARAM] = {"
+        + ", ".join("CTL_RESOLVED" if p.name in RESOLVED_PARAMS else f"VR_{p.name}" for p in Param) + "};",
+        "static const unsigned CTL_MODEL_VR[N_MODEL_PARAM] = {"
+        + ", ".join(f"VR_model_{m.name}" for m in ModelParam) + "};", "",
+        "/* Outputs that are entries of the monitor. */",
+        f"#define CTL_N_MONITOR_OUTPUTS {len(monitored)}",
+        "static const struct { unsigned vr, monitor; } CTL_MONITOR_OUTPUT[CTL_N_MONITOR_OUTPUTS] = {"
+        + ", ".join(f"{{VR_{m.name}, MON_{m.name}}}" for m in monitored) + "};", "",
+        f"#define CTL_REF_N {n_ref} /* the longest reference parameter vector */",
+        f'#define CTL_START_FILE "{START_FILE}"',
+        f'#define CTL_TABLE_FILE "{TABLE_FILE}"', "",
+    ]
+    return "\n".join(lines)
+
+
+def variables_header(token: str) -> str:
+    return "\n".join(["/* Generated by crtube/controller/fmu_native.py from its variable table. Do not edit. */",
+                      "#ifndef CRTUBE_CONTROLLER_VARIABLES_H", "#define CRTUBE_CONTROLLER_VARIABLES_H", "",
+                      f'#define CTL_TOKEN "{token}"', "", variables_header_body(), "#endif", ""])
+
+
+def source_files() -> list[Path]:
+    names = SHARED_SOURCES + LAW_SOURCES + (INSTANCE_SOURCE,) + tuple(build.C_GLUE.values()) \
+        + LAW_HEADERS + SHARED_HEADERS
+    return [_source_path(n) for n in names]
+
+
+def source_checksum() -> str:
+    """SHA-256 over what the binary is made of: the C sources, the generated headers (but the
+    token) and the variable table with its units and bounds (start values are not in it)."""
+    h = hashlib.sha256()
+    for path in source_files():
+        h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    for name, text in ((LAYOUT_HEADER, layout_header()), (VARIABLES_HEADER, variables_header_body()),
+                       ("VARIABLES", repr(ORDERED))):
+        h.update(name.encode() + b"\0" + text.encode() + b"\0")
+    return h.hexdigest()
+
+
+def token(checksum: str | None = None) -> str:
+    """The GUID (FMI 2.0) and instantiation token (FMI 3.0), from the source checksum."""
+    return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "crtube:CrtubeController:" + (checksum or source_checksum()))) + "}"
+
+
+# ---- the binary, compiled once per sources and cached --------------------------------------------
+
+def binary(fmi_version: int = 2, cc: list[str] | None = None) -> Path:
+    """The compiled controller library for ``fmi_version``, from the cache (compiled on first use,
+    in a folder keyed by the token, the compiler and its flags)."""
+    if fmi_version not in FMI_VERSIONS:
+        raise ValueError(f"--fmi-version: {fmi_version!r} is not one of {', '.join(map(str, FMI_VERSIONS))}")
+    cc = cc or build.find_compiler()
+    tok = token()
+    key = hashlib.sha256(f"{tok}\0{fmi_version}\0{cc}\0{build.CFLAGS}".encode()).hexdigest()[:16]
+    suffix = build.binary_dir(fmi_version)[1]
+    lib = cache_root() / "controller-fmu" / key / (MODEL_IDENTIFIER + suffix)
+    if lib.is_file():
+        return lib
+    lib.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="crtube-ctl-build-") as tmp_name:
+        tmp = Path(tmp_name)
+        (tmp / LAYOUT_HEADER).write_text(layout_header())
+        (tmp / VARIABLES_HEADER).write_text(variables_header(tok))
+        out = tmp / lib.name
+        build.compile_library(cc, [_source_path(n) for n in c_sources(fmi_version)], [tmp, C_DIR, build.C_DIR], out)
+        staged = lib.with_name(f"{lib.name}.{os.getpid()}.tmp")
+        staged.write_bytes(out.read_bytes())
+        os.replace(staged, lib)
+    return lib
+
+
+# ---- start values from a scenario ----------------------------------------------------------------
+
+def _reference_values(spec: dict, base_dir) -> tuple[dict[str, float], references.Reference]:
+    """The reference parameters of ``spec`` (kinds not selected keep neutral values)."""
+    ref = references.build(spec, base_dir)
+    off = ref.params[:2] if ref.kind != references.TABLE and ref.kind != references.MIN_JERK else [0.2, 0.3]
+    out: dict[str, float] = {"reference_kind": ref.kind, "yr_offset1": off[0], "yr_offset2": off[1],
+                             "sine_amplitude": 1.0, "sine_omega": 2.0, "ramp_corners": 0,
+                             "multisine_components": 0, "min_jerk_start1": off[0], "min_jerk_start2": off[1],
+                             "min_jerk_stop1": off[0], "min_jerk_stop2": off[1], "min_jerk_t0": 0.0,
+                             "min_jerk_duration": 1.0}
+    for j in range(MAX_CORNERS):
+        out[f"ramp_corner{j + 1}"] = float(j + 1)
+    for j in range(MAX_CORNERS + 1):
+        out[f"ramp_slope{j + 1}"] = 0.0
+    for j in range(MAX_COMPONENTS):
+        out.update({f"multisine_amplitude{j + 1}": 0.0, f"multisine_omega{j + 1}": 0.0,
+                    f"multisine_phase{j + 1}": 0.0})
+    p = [float(x) for x in ref.params]
+    if ref.kind == references.SINE:
+        out.update(sine_amplitude=p[2], sine_omega=p[3])
+    elif ref.kind == references.STEP_RAMP:
+        n = int(p[2])
+        if n > MAX_CORNERS:
+            raise ValueError(f"reference.corners: {n} corners; the controller FMU takes at most {MAX_CORNERS}")
+        out["ramp_corners"] = n
+        out.update({f"ramp_corner{j + 1}": p[3 + j] for j in range(n)})
+        out.update({f"ramp_slope{j + 1}": p[3 + n + j] for j in range(n + 1)})
+    elif ref.kind == references.MULTISINE:
+        n = int(p[2])
+        if n > MAX_COMPONENTS:
+            raise ValueError(f"reference.components: {n} components; the controller FMU takes at most "
+                             f"{MAX_COMPONENTS}")
+        out["multisine_components"] = n
+        for j in range(n):
+            out.update({f"multisine_amplitude{j + 1}": p[3 + 3 * j], f"multisine_omega{j + 1}": p[4 + 3 * j],
+                        f"multisine_phase{j + 1}": p[5 + 3 * j]})
+    elif ref.kind == references.MIN_JERK:
+        out.update(min_jerk_start1=p[0], min_jerk_start2=p[1], min_jerk_stop1=p[2], min_jerk_stop2=p[3],
+                   min_jerk_t0=p[4], min_jerk_duration=p[5])
+    return out, ref
+
+
+def start_values(scenario: Scenario) -> tuple[dict[str, float | int | bool], references.Reference]:
+    """Every input's and parameter's start value for ``scenario``'s controller, and its reference.
+
+    Refused with a ValueError naming the field: what the FMU cannot take (more step-ramp
+    corners or multisine components than it has parameters for)."""
+    c = scenario.controller
+    values, ref = _reference_values(scenario.reference, scenario.base_dir)
+    yr, dyr, ddyr = ref(0.0)
+    theta, omega = scenario.initial["theta"], scenario.initial["omega"]
+    for i in range(2):
+        values.update({f"theta{i + 1}": theta[i], f"omega{i + 1}": omega[i], f"yr{i + 1}": yr[i],
+                       f"dyr{i + 1}": dyr[i], f"ddyr{i + 1}": ddyr[i]})
+    q0 = c["q0"]
+    auto = isinstance(q0, str)
+    pair = [2.0, 2.0] if auto else (q0 if isinstance(q0, list) else [q0, q0])
+    values.update(q0_auto=auto, q0_1=pair[0], q0_2=pair[1], use_reference_inputs=False)
+    values.update(law=int(Law[c["law"]]), boundary=int(Boundary[c["boundary"]]), neurons=int(c["neurons"]))
+    for p in Param:
+        if p.name not in values and p.name not in RESOLVED_PARAMS:
+            values[p.name] = float(c[p.name])
+    for name, value in scenario.model_parameters().items():
+        values[f"model_{name}"] = value
+    out: dict[str, float | int | bool] = {}
+    for v in ORDERED:
+        if v.kind in (INPUT, PARAMETER):
+            x = values[v.name]
+            out[v.name] = bool(x) if v.type == BOOLEAN else int(x) if v.type == INTEGER else float(x)
+    return out, ref
+
+
+def _bits(x: float) -> str:
+    return struct.pack(">d", float(x)).hex()
+
+
+def start_file(values: dict[str, float | int | bool]) -> str:
+    lines = ["# crtube controller FMU: start values, read at instantiation. Each line: the variable, the",
+             "# 16 hexadecimal digits of its value as an IEEE 754 double (exact, whatever the locale), the",
+             "# value for reading."]
+    lines += [f"{name} {_bits(float(x))} {float(x)!r}" for name, x in values.items()]
+    return "\n".join(lines) + "\n"
+
+
+def table_file(ref: references.Reference) -> str:
+    breaks = np.asarray(ref.breaks, dtype=float)
+    coeffs = np.asarray(ref.coeffs, dtype=float).reshape(len(breaks) - 1, 8)
+    lines = ["# crtube controller FMU: the reference table's cubic spline (not-a-knot), as IEEE 754 bits.",
+             "# Each row: a break, then on [break, next break) the coefficients c0 c1 c2 c3 of (t - break)^3 .. ^0,",
+             "# joint 1 and joint 2 interleaved (c0_1 c0_2 c1_1 c1_2 ...); the last row is the last break only.",
+             f"breaks {len(breaks)}"]
+    for j, b in enumerate(breaks):
+        row = [b, *coeffs[j]] if j < len(breaks) - 1 else [b]
+        lines.append(" ".join(_bits(x) for x in row))
+    return "\n".join(lines) + "\n"
+
+
+# ---- modelDescription.xml ------------------------------------------------------------------------
+
+def _value_text(v: Variable, x) -> str:
+    if v.type == BOOLEAN:
+        return "true" if x else "false"
+    return str(int(x)) if v.type == INTEGER else repr(float(x))
+
+
+def model_description(values: dict[str, float | int | bool], fmi_version: int, tok: str,
+                      scenario: Scenario) -> str:
+    v3 = fmi_version == 3
+    vrs = value_references()
+    version = build._version()
+    root = ET.Element("fmiModelDescription", {
+        "fmiVersion": "3.0" if v3 else "2.0", "modelName": MODEL_IDENTIFIER,
+        ("instantiationToken" if v3 else "guid"): tok,
+        "description": "Safe prescribed-time RL controller of a continuum robot (Jabari et al. 2025), crtube",
+        "author": "crtube developers", "version": version, "license": "MIT", "generationTool": f"crtube {version}",
+        "variableNamingConvention": "structured", **({} if v3 else {"numberOfEventIndicators": "0"})})
+    state_ = "FMUState" if v3 else "FMUstate"
+    attrs = {"modelIdentifier": MODEL_IDENTIFIER, f"canGetAndSet{state_}": "true",
+             f"canSerialize{state_}": "true", "canBeInstantiatedOnlyOncePerProcess": "false",
+             ("providesDirectionalDerivatives" if v3 else "providesDirectionalDerivative"): "false",
+             "canHandleVariableCommunicationStepSize": "true", "maxOutputDerivativeOrder": "0"}
+    if v3:
+        attrs.update(hasEventMode="false", providesIntermediateUpdate="false",
+                     canReturnEarlyAfterIntermediateUpdate="false")
+    else:
+        attrs.update(canNotUseMemoryManagementFunctions="false", canInterpolateInputs="false",
+                     canRunAsynchronuously="false")
+    cs = ET.SubElement(root, "CoSimulation", attrs)
+    if not v3:
+        files = ET.SubElement(cs, "SourceFiles")
+        for f in c_sources(2):
+            ET.SubElement(files, "File", {"name": f})
+    build.unit_definitions(root, {v.unit for v in VARIABLES if v.unit}, UNITS)
+    build.log_categories(root, "DoStep returning Discard when the torque stops being finite")
+    sim = scenario.sim
+    ET.SubElement(root, "DefaultExperiment", {"startTime": "0.0", "stopTime": repr(float(sim["duration"])),
+                                              "stepSize": repr(float(sim["h"]))})
+    mv = ET.SubElement(root, "ModelVariables")
+    causality = {INDEPENDENT: "independent", INPUT: "input", OUTPUT: "output", PARAMETER: "parameter"}
+    for v in ORDERED:
+        a = {"name": v.name, "valueReference": str(vrs[v.name]), "description": v.description,
+             "causality": causality[v.kind]}
+        if v.kind == PARAMETER:
+            a.update(variability="fixed", initial="exact")
+        elif v.kind != INDEPENDENT:
+            a["variability"] = "discrete" if v.type == BOOLEAN else "continuous"
+        t: dict[str, str] = {}
+        if v.kind in (INPUT, PARAMETER):
+            t["start"] = _value_text(v, values[v.name])
+        if v.unit and v.type == REAL:
+            t["unit"] = v.unit
+        for bound in ("min", "max"):  # FMI's bounds are inclusive: an exclusive one is only checked
+            b = getattr(v, bound)
+            if b is not None and not getattr(v, bound + "_exclusive"):
+                t[bound] = str(int(b)) if v.type == INTEGER else repr(float(b))
+        if v3:
+            ET.SubElement(mv, {REAL: "Float64", INTEGER: "Int32", BOOLEAN: "Boolean"}[v.type], {**a, **t})
+        else:
+            ET.SubElement(ET.SubElement(mv, "ScalarVariable", a), v.type, t)
+    ms = ET.SubElement(root, "ModelStructure")
+    index = {v.name: str(vrs[v.name] if v3 else i + 1) for i, v in enumerate(ORDERED)}
+    outputs = [v for v in ORDERED if v.kind == OUTPUT]
+    # outputs depend on the inputs (direct feedthrough) and on the memory: FMI's default, all knowns
+    for tag2, tag3 in (("Outputs", "Output"), ("InitialUnknowns", "InitialUnknown")):
+        parent = ms if v3 else ET.SubElement(ms, tag2)
+        for v in outputs:
+            ET.SubElement(parent, tag3 if v3 else "Unknown", {("valueReference" if v3 else "index"): index[v.name]})
+    ET.indent(root)
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+# ---- the FMU ---------------------------------------------------------------------------------------
+
+def export(out_dir: str | Path, scenario: Scenario, fmi_version: int = 2) -> Path:
+    """Write ``out_dir/CrtubeController.fmu`` (FMI ``fmi_version`` co-simulation) for
+    ``scenario``'s controller and return its path."""
+    values, ref = start_values(scenario)  # refuses what the FMU cannot take before compiling anything
+    lib = binary(fmi_version)
+    tok = token()
+    platform, suffix = build.binary_dir(fmi_version)
+    files = {"modelDescription.xml": model_description(values, fmi_version, tok, scenario).encode(),
+             f"binaries/{platform}/{MODEL_IDENTIFIER}{suffix}": lib.read_bytes(),
+             f"sources/{LAYOUT_HEADER}": layout_header().encode(),
+             f"sources/{VARIABLES_HEADER}": variables_header(tok).encode(),
+             "sources/buildDescription.xml": build.generate_build_description(
+                 fmi_version, MODEL_IDENTIFIER, c_sources(fmi_version)).encode(),
+             f"resources/{START_FILE}": start_file(values).encode()}
+    for name in c_sources(fmi_version) + LAW_HEADERS + SHARED_HEADERS:
+        files[f"sources/{name}"] = _source_path(name).read_bytes()
+    if ref.kind == references.TABLE:
+        files[f"resources/{TABLE_FILE}"] = table_file(ref).encode()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fmu = out_dir / FMU_NAME
+    build.write_zip(fmu, files)
+    return fmu
+
