@@ -1,4 +1,4 @@
-"""``crtube fmu ...``: build, describe and run the plant FMU."""
+"""``crtube fmu ...``: build, describe and run the plant FMU; export the controller FMU and the system."""
 
 from __future__ import annotations
 
@@ -71,23 +71,36 @@ def scenario_options(f):
                         )(scenario_args.overrides(f))
 
 
+def fmu_options(f):
+    """--fmi-version and --python, for the controller FMU."""
+    f = click.option("--python", "python", is_flag=True,
+                     help="The pythonfmu FMU (FMI 2.0) that runs crtube's Python law: for a law modified in Python. "
+                          "Needs crtube[pythonfmu] here and a Python with crtube wherever it runs.")(f)
+    return click.option("--fmi-version", type=click.Choice(["2", "3"]), default="2", show_default=True,
+                        help="FMI 2.0 or FMI 3.0 co-simulation.")(f)
+
+
 @fmu.command("export-controller")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
               help="Folder to write CrtubeController.fmu into.")
+@fmu_options
 @scenario_options
-def export_controller_cmd(out_dir, case, law_name, settings):
-    """Write the controller as an FMI 2.0 co-simulation FMU (needs a Python with crtube at run time)."""
+def export_controller_cmd(out_dir, fmi_version, python, case, law_name, settings):
+    """Write the controller (its laws in C) as a co-simulation FMU for other FMI tools."""
     from crtube.controller.fmu_export import export_controller
     with reported_errors():
-        click.echo(export_controller(out_dir, _scenario(case, law_name, settings)))
+        click.echo(export_controller(out_dir, _scenario(case, law_name, settings), fmi_version=int(fmi_version),
+                                     python=python))
 
 
 @fmu.command("export-system")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
               help="Folder to write ContinuumRobotLoop.ssp into.")
+@fmu_options
 @scenario_options
-def export_system_cmd(out_dir, case, law_name, settings):
+def export_system_cmd(out_dir, fmi_version, python, case, law_name, settings):
     """Write the closed loop (plant FMU + controller FMU + connections) as an SSP 1.0 file."""
     from crtube.controller.fmu_export import export_system
     with reported_errors():
-        click.echo(export_system(out_dir, _scenario(case, law_name, settings)))
+        click.echo(export_system(out_dir, _scenario(case, law_name, settings), fmi_version=int(fmi_version),
+                                 python=python))

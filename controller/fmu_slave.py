@@ -1,8 +1,10 @@
-"""The controller as an FMI 2.0 co-simulation slave (pythonfmu), for other FMI tools.
+"""The controller as an FMI 2.0 co-simulation slave (pythonfmu), for a law modified in Python.
 
 One implementation: each step calls ``Controller.step`` (``law.control``), the function the
-co-simulation loops use. ``crtube fmu export-controller`` writes a small script that subclasses
-``CrtubeControllerBase`` with a resolved scenario and builds the FMU with pythonfmu.
+co-simulation loops use. ``crtube fmu export-controller --python`` writes a small script that
+subclasses ``CrtubeControllerBase`` with a resolved scenario and builds the FMU with pythonfmu
+(the optional ``crtube[pythonfmu]``). The native FMU (controller/fmu_native.py) has the same
+inputs, outputs and semantics, and needs no Python at run time.
 
 Semantics at a communication point t_k (master order: set theta_k -> read tau_k -> plant step
 -> controller step): reading the outputs computes u(t_k) from the inputs at t_k and the
@@ -26,7 +28,9 @@ from .scenario import CONTROLLER_DEFAULTS, Scenario
 STATES = ("theta1", "theta2", "omega1", "omega2")
 REFERENCE_INPUTS = ("yr1", "yr2", "dyr1", "dyr2", "ddyr1", "ddyr2")
 OUTPUT_MONITOR = ("e1", "e2", "b_lo1", "b_hi1", "b_lo2", "b_hi2", "eps1", "eps2", "z1", "z2", "s1", "s2", "mu")
-NUMERIC_PARAMETERS = tuple(k for k, v in CONTROLLER_DEFAULTS.items() if isinstance(v, (int, float)))
+# q0 is a number, a pair or "auto": the FMU has q0_1, q0_2 and the Boolean q0_auto for it
+NUMERIC_PARAMETERS = tuple(k for k, v in CONTROLLER_DEFAULTS.items()
+                           if isinstance(v, (int, float)) and not isinstance(v, bool) and k != "q0")
 
 
 class CrtubeControllerBase(Fmi2Slave):
@@ -45,13 +49,25 @@ class CrtubeControllerBase(Fmi2Slave):
         self.use_reference_inputs = False
         self.time = 0.0
         self.ctl: Controller | None = None
+        self._ref = build_reference(self.scenario.reference, self.scenario.base_dir)
+        self._last = None  # the Controller of the last evaluation (in initialization mode a provisional one)
         self._cache = None
         for name in NUMERIC_PARAMETERS:
             setattr(self, name, int(c[name]) if name == "neurons" else float(c[name]))
+        q0 = c["q0"]
+        self.q0_auto = isinstance(q0, str)
+        self.q0_1, self.q0_2 = (2.0, 2.0) if self.q0_auto else (q0 if isinstance(q0, list) else (q0, q0))
         self.register_variable(Boolean("use_reference_inputs", causality=Fmi2Causality.parameter,
                                        variability=Fmi2Variability.fixed,
                                        description="true: y_r and derivatives from the inputs yr*, dyr*, ddyr*; "
                                                    "false: the exported scenario's reference"))
+        self.register_variable(Boolean("q0_auto", causality=Fmi2Causality.parameter,
+                                       variability=Fmi2Variability.fixed,
+                                       description='controller.q0 = "auto": q0 = asinh(1/|e(0)|) per joint, decided '
+                                                   "at exitInitializationMode; q0_1 and q0_2 are then unused"))
+        for name in ("q0_1", "q0_2"):
+            self.register_variable(Real(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+                                        description=f"controller.q0 of joint {name[-1]} (docs/controller.md)"))
         for name in NUMERIC_PARAMETERS:
             kind = Integer if name == "neurons" else Real
             self.register_variable(kind(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
@@ -84,11 +100,27 @@ class CrtubeControllerBase(Fmi2Slave):
             return ([self.yr1, self.yr2], [self.dyr1, self.dyr2], [self.ddyr1, self.ddyr2])
         return self._ref(self.time)
 
+    def _make(self):
+        """The controller and reference from the parameters and the inputs as they are now."""
+        d = self.scenario.to_dict()
+        d["controller"] = {**d["controller"], **{k: (int(getattr(self, k)) if k == "neurons" else getattr(self, k))
+                                                 for k in NUMERIC_PARAMETERS},
+                           "q0": "auto" if self.q0_auto else [float(self.q0_1), float(self.q0_2)]}
+        if self.use_reference_inputs:
+            # the tube is decided on e(0) = theta(0) - y_r(0): give the reference its start value
+            yr0 = [self.yr1, self.yr2]
+            d["reference"] = {"kind": "min_jerk", "start": yr0, "stop": yr0, "duration": 1.0}
+        d["initial"] = {"theta": [self.theta1, self.theta2], "omega": [self.omega1, self.omega2]}
+        return Controller(Scenario.from_dict(d)), build_reference(self.scenario.reference, self.scenario.base_dir)
+
     def _step(self, h: float, learn: bool) -> tuple[float, float]:
-        assert self.ctl is not None, "the controller is made at exitInitializationMode"
+        # in initialization mode (the outputs are initial unknowns): the controller that
+        # exitInitializationMode would make from the parameters and inputs as they are now
+        ctl = self.ctl or self._make()[0]
         yr, dyr, ddyr = self._reference()
-        u1, u2 = self.ctl.step(self.time, [self.theta1, self.theta2], [self.omega1, self.omega2], yr, dyr, ddyr, h,
-                               learn)
+        u1, u2 = ctl.step(self.time, [self.theta1, self.theta2], [self.omega1, self.omega2], yr, dyr, ddyr, h,
+                          learn)
+        self._last = ctl
         if not (math.isfinite(u1) and math.isfinite(u2)):
             raise FloatingPointError(f"the control law gave a non-finite torque at t = {self.time}")
         return u1, u2
@@ -96,7 +128,8 @@ class CrtubeControllerBase(Fmi2Slave):
     def _outputs(self) -> dict:
         if self._cache is None:
             u1, u2 = self._step(0.0, learn=False)
-            mon = self.ctl.monitor()  # type: ignore[union-attr]  # _step made sure
+            assert self._last is not None  # _step sets it
+            mon = self._last.monitor()
             self._cache = {"tau1": u1, "tau2": u2, **{k: mon[k] for k in OUTPUT_MONITOR},
                            "violated": mon["violated1"] > 0 or mon["violated2"] > 0}
         return self._cache
@@ -109,17 +142,7 @@ class CrtubeControllerBase(Fmi2Slave):
     def exit_initialization_mode(self):
         """The controller is built now: parameters are final, and the inputs at the start time
         decide sign(e(0)) and, with q0 = "auto", the tube's q0."""
-        d = self.scenario.to_dict()
-        d["controller"] = {**d["controller"], **{k: (int(getattr(self, k)) if k == "neurons" else getattr(self, k))
-                                                 for k in NUMERIC_PARAMETERS}}
-        yr0 = None
-        if self.use_reference_inputs:
-            # the tube is decided on e(0) = theta(0) - y_r(0): give the reference its start value
-            yr0 = [self.yr1, self.yr2]
-            d["reference"] = {"kind": "min_jerk", "start": yr0, "stop": yr0, "duration": 1.0}
-        d["initial"] = {"theta": [self.theta1, self.theta2], "omega": [self.omega1, self.omega2]}
-        self.ctl = Controller(Scenario.from_dict(d))
-        self._ref = build_reference(self.scenario.reference, self.scenario.base_dir)
+        self.ctl, self._ref = self._make()
         self._cache = None
 
     def do_step(self, current_time, step_size):

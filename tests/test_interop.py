@@ -1,27 +1,48 @@
-"""The parts as other FMI tools see them: the controller FMU, the plant and controller co-simulated
-by a plain fmpy master, the SSP system file."""
+"""The parts as other FMI tools see them: the controller FMU (native, and the pythonfmu one behind
+--python), the plant and controller co-simulated by a plain fmpy master, the SSP system file in
+fmpy's SSP master and, where they are installed, in OMSimulator and fmusim."""
 
 from __future__ import annotations
 
+import os
+import shutil
+import subprocess
 import tempfile
+import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
-from crtube.controller import paper_case, simulate
-from crtube.controller.fmu_export import export_controller
-from crtube.fmu import loader
+from crtube.controller import Controller, paper_case, references, simulate
+from crtube.controller.fmu_export import export_controller, export_system
+from crtube.fmu import fmu_path, loader
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu
 
 H = 1e-5
 STATES = ("theta1", "theta2", "omega1", "omega2")
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def tool(name: str) -> str | None:
+    """An outside FMI tool, if this machine has one: on PATH, or where the docs built it."""
+    found = shutil.which(name)
+    if found:
+        return found
+    candidate = Path("/opt/interop/bin") / name
+    return str(candidate) if candidate.is_file() and os.access(candidate, os.X_OK) else None
 
 
 @pytest.fixture(scope="module")
-def controller_fmu(tmp_path_factory):
-    return export_controller(tmp_path_factory.mktemp("ctl"), paper_case(1))
+def native_fmu(tmp_path_factory):
+    return export_controller(tmp_path_factory.mktemp("native"), paper_case(1))
+
+
+@pytest.fixture(scope="module")
+def python_fmu(tmp_path_factory):
+    pytest.importorskip("pythonfmu")
+    return export_controller(tmp_path_factory.mktemp("ctl"), paper_case(1), python=True)
 
 
 def in_fresh_process(fn, *args):
@@ -33,10 +54,10 @@ def in_fresh_process(fn, *args):
         return pool.submit(fn, *args).result()
 
 
-def _controller(fmu_path):
+def _controller(fmu_path, name="ctl"):
     md = read_model_description(str(fmu_path))
     fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu_path)), modelIdentifier=md.coSimulation.modelIdentifier,
-                    instanceName="ctl")
+                    instanceName=name)
     fmu.instantiate()
     return fmu, {v.name: v.valueReference for v in md.modelVariables}
 
@@ -87,17 +108,6 @@ def _master(plant, pv, ctl, cv, steps, record_every=100, k0=0):
     return np.array(rows)
 
 
-def test_controller_fmu_validates(controller_fmu):
-    assert validate_fmu(str(controller_fmu)) == []
-    md = read_model_description(str(controller_fmu))
-    names = {v.name: v for v in md.modelVariables}
-    assert all(names[n].causality == "input" for n in STATES + ("yr1", "dyr1", "ddyr2"))
-    assert all(names[n].causality == "output" for n in ("tau1", "tau2", "e1", "b_lo1", "s2", "violated"))
-    assert names["Tp"].causality == "parameter" and names["neurons"].type == "Integer"
-    assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
-    assert md.coSimulation.canBeInstantiatedOnlyOncePerProcess
-
-
 def _cosimulate(fmu_path, steps):
     ctl, cv = _controller(fmu_path)
     p, pv = _plant()
@@ -107,12 +117,59 @@ def _cosimulate(fmu_path, steps):
     return got
 
 
-def test_plant_and_controller_fmus_in_a_plain_fmpy_master_match_crtube_simulate(controller_fmu):
-    got = in_fresh_process(_cosimulate, controller_fmu, 3000)
-    ref = simulate(paper_case(1).with_overrides(['sim.interface="CoSimulation"']), duration=3000 * H).to_pandas()
+def _matches_crtube(got, steps):
+    ref = simulate(paper_case(1).with_overrides(['sim.interface="CoSimulation"']), duration=steps * H).to_pandas()
     for j, col in enumerate(("t", *STATES, "u1", "u2")):
         a = ref[col].to_numpy()[:len(got)]
         assert np.abs(a - got[:, j]).max() <= 1e-9 * max(1.0, np.abs(a).max()), col
+
+
+def test_native_controller_in_a_plain_fmpy_master_matches_crtube_simulate(native_fmu):
+    _matches_crtube(_cosimulate(native_fmu, 3000), 3000)
+
+
+# ---- the pythonfmu controller FMU (--python) ---------------------------------------------------------
+
+def test_python_controller_fmu_validates_with_units_and_a_stable_guid(python_fmu, tmp_path):
+    assert validate_fmu(str(python_fmu)) == []
+    md = read_model_description(str(python_fmu))
+    names = {v.name: v for v in md.modelVariables}
+    assert all(names[n].causality == "input" for n in STATES + ("yr1", "dyr1", "ddyr2"))
+    assert all(names[n].causality == "output" for n in ("tau1", "tau2", "e1", "b_lo1", "s2", "violated"))
+    assert names["Tp"].causality == "parameter" and names["neurons"].type == "Integer"
+    assert names["q0_auto"].type == "Boolean" and names["q0_1"].unit == "1"
+    assert all(v.unit for v in md.modelVariables if v.type == "Real"), [v.name for v in md.modelVariables
+                                                                         if v.type == "Real" and not v.unit]
+    assert names["theta1"].unit == "rad" and names["tau1"].unit == "N.m"
+    assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+    assert md.coSimulation.canBeInstantiatedOnlyOncePerProcess
+    other = export_controller(tmp_path, paper_case(1).with_overrides(["controller.Tp=0.3"]), python=True)
+    assert read_model_description(str(other)).guid == md.guid  # not the time of the export
+
+
+def test_plant_and_python_controller_fmus_in_a_plain_fmpy_master_match_crtube_simulate(python_fmu):
+    _matches_crtube(in_fresh_process(_cosimulate, python_fmu, 3000), 3000)
+
+
+def _init_mode_outputs(fmu_path, q0_auto):
+    ctl, cv = _controller(fmu_path)
+    ctl.setupExperiment(startTime=0.0)
+    ctl.enterInitializationMode()
+    ctl.setBoolean([cv["q0_auto"]], [q0_auto])
+    ctl.setReal([cv["theta1"], cv["theta2"]], [0.45, -0.1])
+    before = ctl.getReal([cv["tau1"], cv["tau2"], cv["b_lo1"], cv["b_hi2"]])
+    ctl.exitInitializationMode()
+    after = ctl.getReal([cv["tau1"], cv["tau2"], cv["b_lo1"], cv["b_hi2"]])
+    _free(ctl)
+    return before, after
+
+
+def test_python_controller_outputs_in_initialization_mode_and_q0_auto(python_fmu, native_fmu):
+    """Reading the outputs in initialization mode is allowed (they are initial unknowns), and
+    q0 = "auto" is decided at exitInitializationMode: both FMUs give the same values."""
+    before, after = in_fresh_process(_init_mode_outputs, python_fmu, True)
+    assert before == after
+    assert _init_mode_outputs(native_fmu, True) == (before, after)
 
 
 def _state_round_trips(fmu_path):
@@ -140,15 +197,17 @@ def _state_round_trips(fmu_path):
     return first, ahead, again, through_bytes, after_reset
 
 
-def test_controller_state_round_trips_and_reset_restarts(controller_fmu):
-    first, ahead, again, through_bytes, after_reset = in_fresh_process(_state_round_trips, controller_fmu)
+@pytest.mark.parametrize("which", ("native", "python"))
+def test_controller_state_round_trips_and_reset_restarts(which, request):
+    path = request.getfixturevalue(f"{which}_fmu")
+    run = _state_round_trips(path) if which == "native" else in_fresh_process(_state_round_trips, path)
+    first, ahead, again, through_bytes, after_reset = run
     assert np.array_equal(again, ahead)
     assert np.array_equal(through_bytes, ahead)
     assert np.array_equal(after_reset, first)
 
 
 def _torques(fmu_path, reference_inputs, steps=50):
-    from crtube.controller import references
     ctl, cv = _controller(fmu_path)
     p, pv = _plant()
     x0 = p.getReal([pv[n] for n in STATES])
@@ -170,19 +229,24 @@ def _torques(fmu_path, reference_inputs, steps=50):
     return out
 
 
-def test_reference_through_the_inputs(controller_fmu):
-    """use_reference_inputs: the master feeds y_r; fed the scenario's own sine it changes nothing."""
-    assert in_fresh_process(_torques, controller_fmu, True) == in_fresh_process(_torques, controller_fmu, False)
+def test_reference_through_the_inputs(python_fmu, native_fmu):
+    """use_reference_inputs: the master feeds y_r; fed the scenario's own sine it changes nothing,
+    and the two FMUs give the same torques."""
+    inside = in_fresh_process(_torques, python_fmu, False)
+    assert in_fresh_process(_torques, python_fmu, True) == inside
+    native = np.array(_torques(native_fmu, True))
+    assert np.abs(native - np.array(inside)).max() <= 1e-12 * max(1.0, np.abs(native).max())
 
+
+# ---- the system file ------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
 def system_file(tmp_path_factory):
-    from crtube.controller.fmu_export import export_system
     return export_system(tmp_path_factory.mktemp("ssp"), paper_case(1))
 
 
-def test_system_file_validates_against_the_ssp_schema_and_names_existing_connectors(system_file):
-    import zipfile
+def test_system_file_validates_and_its_connectors_match_the_fmus(system_file):
+    import xml.etree.ElementTree as ET
 
     from fmpy.ssp.ssd import read_ssd
     ssd = read_ssd(str(system_file), validate=True)  # SSP 1.0 XML schema, shipped with fmpy
@@ -190,38 +254,93 @@ def test_system_file_validates_against_the_ssp_schema_and_names_existing_connect
     with zipfile.ZipFile(system_file) as zf:
         tmp = Path(tempfile.mkdtemp())
         zf.extractall(tmp)
-    for comp in ssd.system.elements:
-        md = read_model_description(str(tmp / comp.source))
+        root = ET.fromstring(zf.read("SystemStructure.ssd"))
+    ns = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+          "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+          "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"}
+    for comp in root.iterfind("ssd:System/ssd:Elements/ssd:Component", ns):
+        md = read_model_description(str(tmp / comp.get("source")))
         variables = {v.name: v for v in md.modelVariables}
-        for conn in comp.connectors:
-            assert conn.name in variables, (comp.name, conn.name)
-            assert variables[conn.name].causality == conn.kind, (comp.name, conn.name)
+        for conn in comp.iterfind("ssd:Connectors/ssd:Connector", ns):
+            v = variables[conn.get("name")]
+            assert v.causality == conn.get("kind"), (comp.get("name"), v.name)
+            assert v.unit == conn.find("ssc:Real", ns).get("unit"), (comp.get("name"), v.name)  # OMSimulator checks
+    master = root.find("ssd:System/ssd:Annotations/ssc:Annotation/oms:Annotations/oms:SimulationInformation/"
+                       "oms:FixedStepMaster", ns)
+    assert master is not None and float(master.get("stepSize")) == H
     ends = {(c.startElement, c.startConnector, c.endElement, c.endConnector) for c in ssd.system.connections}
     assert ("plant", "theta1", "controller", "theta1") in ends and ("controller", "tau2", "plant", "tau2") in ends
-
-
-def _simulate_ssp(path):
-    from fmpy.ssp.simulation import simulate_ssp
-    r = simulate_ssp(str(path), stop_time=0.02, step_size=H)
-    return {name: r[name] for name in r.dtype.names}
 
 
 def test_fmpy_runs_the_system_file(system_file):
     """fmpy's own SSP master is a Jacobi one (every FMU steps, then outputs are exchanged), so
     the torque lags one step behind crtube's order; the loop still follows crtube simulate."""
-    r = in_fresh_process(_simulate_ssp, system_file)
+    from fmpy.ssp.simulation import simulate_ssp
+    r = simulate_ssp(str(system_file), stop_time=0.02, step_size=H)
     ref = simulate(paper_case(1), duration=0.02).to_pandas()
     for col in ("theta1", "theta2"):
         got = np.interp(ref.t.to_numpy(), r["time"] + H, r[f"plant.{col}"])  # recorded after each step
         assert np.abs(got - ref[col].to_numpy()).max() < 2e-4
 
 
+def _read_csv(path: Path):
+    import pandas as pd
+    df = pd.read_csv(path)
+    df.columns = [c.strip().strip('"') for c in df.columns]
+    return df
+
+
+def test_omsimulator_runs_the_system_file_like_crtube(system_file, tmp_path):
+    """OMSimulator's fixed-step master ("oms-ma") sets every input from the outputs before the
+    components step (Gauss-Seidel along the feedthrough: plant -> controller -> plant), which is
+    crtube's order; it sums its time t += h, so the steps' instants differ from k h by rounding,
+    and its CSV holds 12 digits. Within 1e-9 rad of crtube simulate."""
+    oms = tool("OMSimulator")
+    if oms is None:
+        pytest.skip("OMSimulator is not installed")
+    out = tmp_path / "oms.csv"
+    proc = subprocess.run([oms, str(system_file), "--stopTime=0.2", f"--resultFile={out}", f"--tempDir={tmp_path}"],
+                          capture_output=True, text=True, timeout=300, check=False, cwd=tmp_path)
+    assert proc.returncode == 0 and "warning" not in proc.stdout, proc.stdout[-2000:]
+    df = _read_csv(out)
+    ref = simulate(paper_case(1), duration=0.2).to_pandas()
+    t = df["time"].to_numpy()
+    for col in ("theta1", "theta2"):
+        got = df[f"ContinuumRobotLoop.loop.plant.{col}"].to_numpy()
+        want = np.interp(t, ref.t.to_numpy(), ref[col].to_numpy())
+        assert np.abs(got - want)[np.isin(t, ref.t.to_numpy())].max() <= 1e-9, col
+
+
+def test_fmusim_runs_the_controller_fmu(native_fmu, tmp_path):
+    """fmusim (Reference-FMUs) with the start values only: the controller sees a constant state."""
+    fmusim = tool("fmusim")
+    if fmusim is None:
+        pytest.skip("fmusim is not installed")
+    out = tmp_path / "ctl.csv"
+    proc = subprocess.run([fmusim, "--interface-type", "cs", "--stop-time", "0.01", "--output-interval", "1e-05",
+                           "--start-value", "theta1", "0.01", "--output-file", str(out), str(native_fmu)],
+                          capture_output=True, text=True, timeout=300, check=False)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    df = _read_csv(out)
+    sc = paper_case(1).with_overrides(["initial.theta=[0.01, 0.0]"])
+    ctl, ref = Controller(sc), references.build(sc.reference)
+    want = []
+    for k in range(len(df)):
+        yr, dyr, ddyr = ref(k * H)
+        want.append(ctl.step(k * H, [0.01, 0.0], [0.0, 0.0], yr, dyr, ddyr, H, True))
+    got = df[["tau1", "tau2"]].to_numpy()
+    assert np.abs(got - np.array(want)).max() <= 1e-12 * max(1.0, np.abs(got).max())
+
+
 def test_the_fmpy_recipe_in_the_docs_runs(tmp_path):
-    import subprocess
     import sys
-    root = Path(__file__).resolve().parents[1]
-    proc = subprocess.run([sys.executable, str(root / "docs" / "scripts" / "fmpy_master.py"), str(tmp_path)],
+    proc = subprocess.run([sys.executable, str(ROOT / "docs" / "scripts" / "fmpy_master.py"), str(tmp_path)],
                           capture_output=True, text=True, timeout=300, check=False)
     assert proc.returncode == 0, proc.stderr[-2000:]
     worst = float(proc.stdout.rsplit(":", 1)[1])
     assert worst <= 1e-9, proc.stdout
+
+
+def test_plant_fmu_is_the_installed_one(system_file):
+    with zipfile.ZipFile(system_file) as zf:
+        assert zf.read("resources/ContinuumRobot.fmu") == fmu_path().read_bytes()

@@ -6,7 +6,6 @@ Master order at each communication point t_k: set theta_k -> read tau_k -> plant
 controller step, h = 1e-5 s. Prints how far the result is from ``crtube simulate``.
 """
 
-import os
 import subprocess
 import sys
 import tempfile
@@ -54,7 +53,7 @@ def main(out: Path) -> None:
         plant.setReal([pv["tau1"], pv["tau2"]], tau)
         plant.doStep(currentCommunicationPoint=t, communicationStepSize=H)
         ctl.doStep(currentCommunicationPoint=t, communicationStepSize=H)
-    for fmu in (ctl, plant):  # free the controller while Python is alive (pythonfmu needs it)
+    for fmu in (ctl, plant):
         fmu.terminate()
         fmu.freeInstance()
     record = np.array(record)
@@ -69,8 +68,3 @@ def main(out: Path) -> None:
 
 if __name__ == "__main__":
     main(Path(sys.argv[1]) if len(sys.argv) > 1 else Path(tempfile.mkdtemp()))
-    # pythonfmu 0.7's binary can corrupt the heap while the interpreter shuts down after its
-    # library was unloaded (seen once in four CI runs: "corrupted double-linked list" after the
-    # result was printed). Everything is written; leave without the interpreter's teardown.
-    sys.stdout.flush()
-    os._exit(0)
