@@ -23,6 +23,7 @@ import itertools
 import json
 import math
 import re
+import textwrap
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -367,9 +368,12 @@ def _summary(table: pd.DataFrame, w: pd.DataFrame, factors: list[Factor], metric
             v = table[m].iloc[i]
             if pd.isna(v):
                 return "—"
+            text = _fmt(v)
             if aggregated and not pd.isna(table[f"{m}_std"].iloc[i]):
-                return f"{_fmt(v)} ± {table[f'{m}_std'].iloc[i]:.2g}"
-            return _fmt(v)
+                text += f" ± {table[f'{m}_std'].iloc[i]:.2g}"
+            if aggregated and table[f"{m}_n"].iloc[i] < table["runs"].iloc[i]:
+                text += f" (n = {table[f'{m}_n'].iloc[i]})"
+            return text
         out[m] = [cell(i) for i in range(len(keys))]
     return out
 
@@ -662,9 +666,10 @@ def _metric_figure(folder: Path, w: pd.DataFrame, factors: list[Factor], layout:
                    title=layout.hue.title if layout.hue is not None else None, title_fontsize=7)
     if im is not None:
         fig.colorbar(im, ax=list(axs[:n]), shrink=0.8).set_label(ylabel, fontsize=8)
-    title = (f"{_metric_title(metric)} ({metric})\n{aggregation or 'one run per point'}; "
-             "runs that did not complete are counted, never averaged")
-    fig.suptitle(title, fontsize=9)
+    subtitle = f"{aggregation or 'one run per point'}; runs that did not complete are counted, never averaged"
+    title = f"{_metric_title(metric)} ({metric})\n{subtitle}"
+    fig.suptitle(f"{_metric_title(metric)} ({metric})\n" + textwrap.fill(subtitle, int(fig.get_figwidth() * 11)),
+                 fontsize=9)
     return Plot(_save(fig, folder, metric), title, ylabel, layout.x.title if layout.x else "", layout.describe(),
                 pd.DataFrame(d.points))
 

@@ -27,7 +27,8 @@ def report_cmd(out, metrics, overlay):
     with reported_errors():
         r = report.report(out, metrics=metrics or None, overlay=overlay)
         counts = ", ".join(f"{n} {s}" for s, n in r.counts.items() if n)
-        click.echo(f"{sum(r.counts.values())} runs: {counts}")
+        total = sum(r.counts.values())
+        click.echo(f"{total} run{'' if total == 1 else 's'}: {counts}")
         with pd.option_context("display.width", 200, "display.max_columns", None):
             click.echo(r.summary.to_string(index=False))
         for p in r.figures:
