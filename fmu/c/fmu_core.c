@@ -23,7 +23,7 @@ static const char *const MODE_NAMES[] = {"instantiated", "initialization", "even
  * the state machines of FMI 2.0 (sections 3.2.3, 4.2.4) and FMI 3.0; 0: the call
  * is not one of that interface. Calls with nothing to do or that fail anyway (a capability the
  * model description declares absent) are allowed everywhere, so they say why they failed. */
-static const struct { unsigned me, cs; } ALLOWED[N_CALLS] = {
+const FmuAllowed FMU_ALLOWED[N_CALLS] = {
     [CALL_SET_DEBUG_LOGGING] = {MODES_ALL, MODES_ALL},
     [CALL_SETUP_EXPERIMENT] = {MODE_INSTANTIATED, MODE_INSTANTIATED},
     [CALL_ENTER_INITIALIZATION_MODE] = {MODE_INSTANTIATED, MODE_INSTANTIATED},
@@ -105,13 +105,8 @@ static const char *mode_name(unsigned mode) {
     return "an unknown";
 }
 
-Status fmu_enter(FmuCore *c, FmuCall call, const char *fn) {
-    unsigned allowed = c->model_exchange ? ALLOWED[call].me : ALLOWED[call].cs;
-    if (c->mode & allowed) {
-        /* tested here, not in fmu_log: a varargs call on every FMI call costs a tenth of an RK4 step */
-        if (c->log_mask & CAT_CALLS) fmu_log(c, ST_OK, CAT_CALLS, "%s", fn);
-        return ST_OK;
-    }
+Status fmu_refused(FmuCore *c, FmuCall call, const char *fn) {
+    unsigned allowed = c->model_exchange ? FMU_ALLOWED[call].me : FMU_ALLOWED[call].cs;
     if (!allowed)
         return fmu_fail(c, "%s: this instance is not %s", fn, c->model_exchange ? "CoSimulation" : "ModelExchange");
     return fmu_fail(c, "%s: not allowed in %s mode", fn, mode_name(c->mode));

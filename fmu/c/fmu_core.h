@@ -144,7 +144,21 @@ static inline void fmu_boolean_put(void *values, size_t size, size_t k, int valu
 
 void fmu_log(FmuCore *c, Status status, unsigned category, const char *fmt, ...);
 Status fmu_fail(FmuCore *c, const char *fmt, ...); /* logs in logStatusError, returns ST_ERROR */
-Status fmu_enter(FmuCore *c, FmuCall call, const char *fn);
+/* The table of fmu_core.c: in which modes a ModelExchange and a CoSimulation instance allow each
+ * call (0: the call is not one of that interface). */
+typedef struct { unsigned me, cs; } FmuAllowed;
+extern const FmuAllowed FMU_ALLOWED[N_CALLS];
+Status fmu_refused(FmuCore *c, FmuCall call, const char *fn); /* logs why the call is refused; ST_ERROR */
+
+/* Whether the call table allows call in the instance's mode: ST_OK (logged in logCalls), or
+ * ST_ERROR with the reason logged. Inline: it precedes every FMI call, a dozen per RK4 step. */
+static inline Status fmu_enter(FmuCore *c, FmuCall call, const char *fn) {
+    unsigned allowed = c->model_exchange ? FMU_ALLOWED[call].me : FMU_ALLOWED[call].cs;
+    if (!(c->mode & allowed)) return fmu_refused(c, call, fn);
+    /* tested here, not in fmu_log: a varargs call on every FMI call costs a tenth of an RK4 step */
+    if (c->log_mask & CAT_CALLS) fmu_log(c, ST_OK, CAT_CALLS, "%s", fn);
+    return ST_OK;
+}
 Status fmu_set_debug_logging(FmuCore *c, int on, size_t n, const char *const categories[], const char *fn);
 Status fmu_none_of_type(FmuCore *c, size_t n, const char *fn);
 

@@ -205,11 +205,13 @@ Status model_set_reals(FmuCore *c, const unsigned vr[], size_t n, const double v
             return fmu_fail(c, "%s: %s = %g is not finite; value left unchanged", fn, name, values[k]);
         tunable |= CRT_REAL_KIND[vr[k]] == KIND_TUNABLE;
     }
+    /* After initialization only a tunable parameter can leave the bounds: the others are fixed.
+     * Only then is there something to undo (and the reals worth saving: this runs every step). */
+    int check = tunable && c->mode & (MODE_EVENT | MODE_STEP_COMPLETE);
     double saved[CRT_N_REAL];
-    memcpy(saved, s->r, sizeof saved);
+    if (check) memcpy(saved, s->r, sizeof saved);
     for (size_t k = 0; k < n; k++) s->r[vr[k]] = values[k];
-    /* After initialization only a tunable parameter can leave the bounds: the others are fixed. */
-    if (tunable && c->mode & (MODE_EVENT | MODE_STEP_COMPLETE) && check_parameters(c, fn) != ST_OK) {
+    if (check && check_parameters(c, fn) != ST_OK) {
         memcpy(s->r, saved, sizeof saved);
         return ST_ERROR;
     }

@@ -41,7 +41,7 @@ static double poly8(const double *c, double x) {
 }
 
 /* Everything but sin and cos of the angle: section 2's kernel in M, C and K needs no more. */
-static void kernel_shape(double t, RobotKernel *k) {
+static inline void kernel_shape(double t, RobotKernel *k) {
     if (fabs(t) < 1.0) {
         /* The closed forms of beta, alpha', beta' lose ~6 eps/t^2 to cancellation. */
         double t2 = t * t;
