@@ -303,12 +303,11 @@ def test_omsimulator_runs_the_system_file_like_crtube(system_file, tmp_path):
                           capture_output=True, text=True, timeout=300, check=False, cwd=tmp_path)
     assert proc.returncode == 0 and "warning" not in proc.stdout, proc.stdout[-2000:]
     df = _read_csv(out)
-    ref = simulate(paper_case(1), duration=0.2).to_pandas()
-    t = df["time"].to_numpy()
+    ref = simulate(paper_case(1).with_overrides([f"sim.record_every={H}"]), duration=0.2).to_pandas()
+    k = np.rint(df["time"].to_numpy() / H).astype(int)  # the step each row is at (its time drifts from k h)
     for col in ("theta1", "theta2"):
         got = df[f"ContinuumRobotLoop.loop.plant.{col}"].to_numpy()
-        want = np.interp(t, ref.t.to_numpy(), ref[col].to_numpy())
-        assert np.abs(got - want)[np.isin(t, ref.t.to_numpy())].max() <= 1e-9, col
+        assert np.abs(got - ref[col].to_numpy()[k]).max() <= 1e-9, col
 
 
 def test_fmusim_runs_the_controller_fmu(native_fmu, tmp_path):
