@@ -28,7 +28,10 @@ def _canonical(obj) -> str:
 
 
 def scenario_key(scenario) -> dict:
-    """The scenario as it identifies a run: a table reference by its file's SHA-256."""
+    """The scenario as it identifies a run: a table reference by its file's SHA-256. A campaign
+    cell whose scenario was refused is identified by its tables as given (a dict)."""
+    if isinstance(scenario, dict):
+        return {"refused": True, **scenario}
     d = scenario.to_dict()
     ref = dict(d["reference"])
     if ref.get("kind") == "table":

@@ -462,7 +462,7 @@ class Plot:
     points: pd.DataFrame = field(default_factory=pd.DataFrame)
 
 
-_MARKS = {"diverged": "x", "failed": "s", "timeout": "v", "undefined": "o"}
+_MARKS = {"diverged": "x", "failed": "s", "timeout": "v", "refused": "_", "undefined": "o"}
 STRIP_ROW = 0.07    # height of one colour's row of marks for left-out runs, in axes fractions
 
 

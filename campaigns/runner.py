@@ -43,11 +43,15 @@ class Outcome:
         return 1 if bad else 0
 
 
+def _key(run: spec.Run):
+    return run.scenario if run.scenario is not None else run.tables
+
+
 def _ids(campaign: spec.Campaign) -> list[str]:
     ids: list[str] = []
     first: dict[str, int] = {}
     for run in campaign.runs:
-        rid = identity.run_id(run.scenario)
+        rid = identity.run_id(_key(run))
         if rid in first:
             raise spec.CampaignError(f"grid: runs {first[rid]} and {run.index} are the same scenario")
         first[rid] = run.index
@@ -56,11 +60,14 @@ def _ids(campaign: spec.Campaign) -> list[str]:
 
 
 def plan(campaign: spec.Campaign) -> pd.DataFrame:
-    """The expanded runs, without running anything: index, run_id and the swept axes."""
+    """The expanded runs, without running anything: index, run_id, the swept axes and, for a
+    cell kept though refused (campaign.keep_refused), why."""
     ids = _ids(campaign)
-    rows = [{"index": r.index, "run_id": rid, **{k: _show(v) for k, v in r.axes.items()}}
+    rows = [{"index": r.index, "run_id": rid, **{k: _show(v) for k, v in r.axes.items()},
+             **({"refused": r.refused} if r.refused else {})}
             for r, rid in zip(campaign.runs, ids, strict=True)]
-    return pd.DataFrame(rows, columns=["index", "run_id", *campaign.axes])
+    extra = ["refused"] if any(r.refused for r in campaign.runs) else []
+    return pd.DataFrame(rows, columns=["index", "run_id", *campaign.axes, *extra])
 
 
 def _show(v):
@@ -70,13 +77,13 @@ def _show(v):
 def _row(run: spec.Run, rid: str, outcome: dict, campaign: spec.Campaign) -> dict:
     status = Status(outcome["status"])
     metrics = outcome["metrics"]
-    row = {"run_id": rid, "scenario_id": identity.scenario_id(run.scenario), "index": run.index,
+    row = {"run_id": rid, "scenario_id": identity.scenario_id(_key(run)), "index": run.index,
            "status": str(status), "valid": status.completed, "message": " ".join(str(outcome["message"]).split()),
            "t_reached": metrics.get("t_reached"), "wall_time": outcome["wall_time"], "worker_pid": outcome["pid"],
            "noise_seed": identity.noise_seed(rid), "crtube_version": identity.versions()["crtube"],
            "fmu_checksum": identity.fmu_checksum(), "code_checksum": identity.code_checksum(),
            "campaign": campaign.name, "zip": run.zip_label}
-    flatten("", identity.scenario_key(run.scenario), row)
+    flatten("", run.tables if run.scenario is None else identity.scenario_key(run.scenario), row)
     # a run that did not complete reports no metric: none of them would describe it
     row.update({k: metrics.get(k) if status.completed else None for k in METRICS})
     return row
@@ -84,6 +91,8 @@ def _row(run: spec.Run, rid: str, outcome: dict, campaign: spec.Campaign) -> dic
 
 def _check_budget(campaign: spec.Campaign) -> None:
     for r in campaign.runs:
+        if r.scenario is None:
+            continue
         sim = r.scenario.sim
         rows = int(sim["duration"] / sim["record_every"]) + 1
         size = rows * len(record_columns(int(r.scenario.controller["neurons"]))) * 8 if campaign.record else 0
@@ -171,8 +180,14 @@ def run(campaign: spec.Campaign, out: str | Path, *, workers: int | None = None,
             for rid in again:
                 del done[rid]
         by_id = dict(zip(ids, campaign.runs, strict=True))
+        for rid, r in by_id.items():
+            if r.refused is not None and rid not in done:
+                refused = {"status": Status.refused, "message": r.refused, "metrics": {}, "wall_time": None,
+                           "pid": None}
+                store.record(_row(r, rid, refused, campaign), None)
+                done[rid] = {"status": Status.refused}
         tasks = [Task(r.index, rid, r.scenario, campaign.record, campaign.timeout) for rid, r in by_id.items()
-                 if rid not in done]
+                 if rid not in done and r.scenario is not None]
         expected = (identity.fmu_checksum(), identity.code_checksum())
         if not tasks:
             outcomes: object = iter(())
@@ -202,7 +217,7 @@ def run(campaign: spec.Campaign, out: str | Path, *, workers: int | None = None,
 
 def _consolidate(store: Store, campaign: spec.Campaign) -> pd.DataFrame:
     """runs.parquet: the journal's runs of this campaign's scenarios, under every recorded build."""
-    wanted = {identity.scenario_id(r.scenario) for r in campaign.runs}
+    wanted = {identity.scenario_id(_key(r)) for r in campaign.runs}
     rows = [r for r in store.finished().values() if r.get("scenario_id") in wanted]
     columns = {k for r in rows for k in r}
     return store.consolidate(rows, _units(campaign, columns)).to_pandas()

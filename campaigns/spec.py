@@ -28,7 +28,8 @@ from crtube.controller import Scenario
 from crtube.controller.scenario import parse_setting, set_field
 
 CAMPAIGN_KEYS: dict[str, type | tuple[type, ...]] = {"name": str, "description": str, "timeout": (int, float),
-                                                     "record": bool, "max_record_bytes": int}
+                                                     "record": bool, "max_record_bytes": int,
+                                                     "keep_refused": bool}
 TOP_KEYS = {"campaign", "base", "grid", "zip"}
 MAX_RUNS = 100_000  # every run is resolved and validated before anything runs: ~0.2 ms and ~4 kB each
 MAX_RECORD_BYTES = 2**30  # default budget of one run's time series
@@ -43,8 +44,10 @@ class CampaignError(ValueError):
 class Run:
     index: int
     axes: dict                  # key path -> value, for the swept axes only
-    scenario: Scenario
+    scenario: Scenario | None   # None: refused, kept as a result (campaign.keep_refused)
     zip_label: str | None = None
+    refused: str | None = None  # why the scenario was refused
+    tables: dict | None = None  # a refused run's scenario tables as given
 
 
 @dataclass
@@ -181,6 +184,7 @@ def parse(data: dict, *, source: str = "", path: Path | None = None,
     timeout = meta.get("timeout")
     if timeout is not None and not (math.isfinite(timeout) and timeout > 0):
         raise CampaignError(f"campaign.timeout: {timeout!r} must be > 0 seconds")
+    keep_refused = meta.get("keep_refused", False)
     max_record_bytes = meta.get("max_record_bytes", MAX_RECORD_BYTES)
     if not max_record_bytes > 0:
         raise CampaignError(f"campaign.max_record_bytes: {max_record_bytes!r} must be > 0")
@@ -216,14 +220,19 @@ def parse(data: dict, *, source: str = "", path: Path | None = None,
                                                                  enumerate(zip_rows))):
         axes = dict(zip(grid, point, strict=True)) | dict(zip(zipped, zrow, strict=True))
         d = copy.deepcopy(base)
+        label = labels[z] if labels else None
         try:
             for key, value in axes.items():
                 set_field(d, key, value)
             scenario = Scenario.from_dict(d, f"run{index}", base_dir=base_dir)
         except ValueError as exc:
+            if keep_refused and axes:
+                # a cell the law cannot run (the explicit laws' h guard): a result, not an error
+                runs.append(Run(index, axes, None, label, str(exc), d))
+                continue
             where = f" ({', '.join(f'{k}={v!r}' for k, v in axes.items())})" if axes else ""
             raise CampaignError(f"base.{exc}" if not axes else f"{exc} [run {index}{where}]") from None
-        runs.append(Run(index, axes, scenario, labels[z] if labels else None))
+        runs.append(Run(index, axes, scenario, label))
     return Campaign(meta.get("name", path.stem if path else "campaign"), meta.get("description", ""), timeout,
                     meta.get("record", True), [*grid, *zipped], runs, source, path, base_dir, list(grid),
                     list(zipped), labels, list(overrides), max_record_bytes)

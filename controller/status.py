@@ -24,6 +24,7 @@ class Status(StrEnum):
     diverged = "diverged"
     failed = "failed"
     timeout = "timeout"
+    refused = "refused"  # a campaign cell whose scenario validation refuses (kept by keep_refused)
 
     @property
     def completed(self) -> bool:

@@ -300,3 +300,20 @@ def test_sigterm_consolidates_and_exits_130_and_kill_9_takes_the_workers_along(t
     alive = [p for p in workers if Path(f"/proc/{p}").exists() and "Z" not in
              Path(f"/proc/{p}/stat").read_text().split()[2]]
     assert alive == []
+
+
+# ---- refused cells ----------------------------------------------------------------------------
+
+@pytest.mark.campaign
+def test_a_cell_the_law_cannot_run_is_a_refused_result_when_kept(tmp_path):
+    text = QUICK.replace('"sim.seed" = [0, 1]', '"sim.h" = [1e-4, 1e-3]')
+    with pytest.raises(ValueError, match=r"sim\.h: .* \[run 1 \(sim\.h=0\.001\)\]"):
+        load(write(tmp_path, text))
+    kept = text.replace('name = "quick"', 'name = "quick"\nkeep_refused = true')
+    out = run(load(write(tmp_path, kept)), tmp_path / "out", workers=1)
+    runs = out.runs.set_index("sim.h")
+    assert runs.loc[1e-4, "status"] == "ok" and runs.loc[1e-3, "status"] == "refused"
+    assert runs.loc[1e-3, "message"].startswith("sim.h:") and not runs.loc[1e-3, "valid"]
+    assert out.exit_code() == 1
+    again = run(load(write(tmp_path, kept)), tmp_path / "out", workers=1)
+    assert again.skipped == 2
