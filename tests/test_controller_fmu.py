@@ -596,3 +596,35 @@ def test_start_values_travel_as_exact_bits(fmus):
             x = {"true": 1.0, "false": 0.0}.get(v.start, None)
             x = float(v.start) if x is None else x
             assert struct.unpack(">d", bytes.fromhex(rows[v.name]))[0] == x, v.name
+
+
+def test_flipped_bits_in_a_state_are_refused_or_give_a_usable_state(fmus):
+    """Each of 400 random single-bit flips of a serialized state after 50 steps: refused with a
+    logged line, or restored into an instance that then evaluates, steps and saves again."""
+    rng = np.random.default_rng(7)
+    fmu = Slave(fmus[2])
+    fmu.start()
+    fmu.fmu.exitInitializationMode()
+    _fmu_torques(fmu, 50, 1e-5, theta=[0.01, 0.02])
+    blob = bytes(fmu.fmu.serializeFMUstate(fmu.fmu.getFMUstate()))
+    refused = 0
+    for bit in rng.integers(0, 8 * len(blob), 400):
+        bad = bytearray(blob)
+        bad[bit // 8] ^= 1 << (bit % 8)
+        before = len(fmu.messages)
+        try:
+            state = fmu.fmu.deSerializeFMUstate(bytes(bad))
+        except FMICallException:
+            refused += 1
+            assert len(fmu.messages) == before + 1 and "\n" not in fmu.last_message
+            continue
+        fmu.fmu.setFMUstate(state)
+        try:
+            fmu.get("tau1", "tau2", "eps1")
+            fmu.step(fmu.get("time")[0], 1e-5)
+        except FMICallException:  # a legal state may still give a torque that is not finite
+            pass
+        fmu.fmu.serializeFMUstate(fmu.fmu.getFMUstate())
+        fmu.fmu.freeFMUstate(state)
+    fmu.free()
+    assert 0 < refused < 400
