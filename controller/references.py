@@ -6,6 +6,7 @@ so the compiled loop evaluates it at t_k = k h without calling back into Python.
 
 from __future__ import annotations
 
+import copy
 import itertools
 import math
 from pathlib import Path
@@ -13,6 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .fields import CHOICE, FILE, NUMBER, NUMBERS, PAIR, REQUIRED, TRIPLES, Field, SameAs, check_kinded, kinded_defaults
 from .jit import hot
 
 SINE, STEP_RAMP, MULTISINE, MIN_JERK, TABLE = range(5)
@@ -48,82 +50,68 @@ class Reference:
         return yr, dyr, ddyr
 
 
-FIELDS = {"sine": {"offset", "amplitude", "omega"}, "step_ramp": {"offset", "slopes", "corners"},
-          "multisine": {"offset", "components"}, "min_jerk": {"offset", "start", "stop", "t0", "duration"},
-          "table": {"path"}}
-
-
-def _numbers(path: str, value, n: int | None = None) -> list:
-    ok = isinstance(value, list) and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-                                         for v in value)
-    if not ok or (n is not None and len(value) != n):
-        raise ValueError(f"{path}: expected a list of {n or 'some'} finite numbers, got {value!r}")
-    return value
-
-
-def _number(path: str, value, positive=False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ValueError(f"{path}: expected a finite number, got {value!r}")
-    if positive and not value > 0:
-        raise ValueError(f"{path}: {value!r} must be > 0")
-    return value
+_WITH_OFFSET = ("sine", "step_ramp", "multisine", "min_jerk")
+FIELDS: tuple[Field, ...] = (
+    Field("reference", "kind", CHOICE, None, "sine", "the shape of y_r(t)", choices=tuple(KINDS)),
+    Field("reference", "offset", PAIR, "rad", [0.2, 0.3], "y_r of joints 1 and 2 before the shape is added",
+          kinds=_WITH_OFFSET),
+    Field("reference", "amplitude", NUMBER, "rad", 1.0, "y_r = offset + amplitude sin(omega t), both joints",
+          kinds=("sine",)),
+    Field("reference", "omega", NUMBER, "rad/s", 2.0, "angular frequency of the sine", kinds=("sine",)),
+    Field("reference", "corners", NUMBERS, "s", list(STEP_RAMP_CORNERS), "times where the slope changes",
+          gt=0, kinds=("step_ramp",)),
+    Field("reference", "slopes", NUMBERS, "rad/s", list(STEP_RAMP_SLOPES),
+          "slope of y_r before the first corner, between corners, after the last (one more than corners)",
+          kinds=("step_ramp",)),
+    Field("reference", "components", TRIPLES, "rad, rad/s, rad", REQUIRED,
+          "y_r = offset + sum of amplitude sin(omega t + phase), both joints", kinds=("multisine",)),
+    Field("reference", "start", PAIR, "rad", SameAs("offset"), "y_r before t0", kinds=("min_jerk",)),
+    Field("reference", "stop", PAIR, "rad", REQUIRED, "y_r from t0 + duration on", kinds=("min_jerk",)),
+    Field("reference", "t0", NUMBER, "s", 0.0, "when the minimum-jerk move starts", kinds=("min_jerk",)),
+    Field("reference", "duration", NUMBER, "s", REQUIRED, "how long the move takes", gt=0, kinds=("min_jerk",)),
+    Field("reference", "path", FILE, None, REQUIRED,
+          "CSV or Parquet file of columns t, y_r1, y_r2, relative to the scenario (or campaign) file",
+          kinds=("table",)),
+)
+_BY_NAME = {f.name: f for f in FIELDS}
 
 
 def validate(spec: dict) -> None:
     """Refuse a reference table with a field, type or value it cannot take, naming the field."""
-    if not isinstance(spec, dict):
-        raise ValueError(f"reference: expected a table, got {spec!r}")
-    kind = spec.get("kind")
-    if not isinstance(kind, str) or kind not in KINDS:
-        raise ValueError(f"reference.kind: {kind!r} is not one of {', '.join(KINDS)}")
-    unknown = sorted(set(spec) - FIELDS[kind] - {"kind", "_base_dir"})
-    if unknown:
-        raise ValueError(f"reference.{unknown[0]}: unknown field for kind {kind!r} "
-                         f"(known: {', '.join(sorted(FIELDS[kind]))})")
-    for key in ("offset", "start", "stop"):
-        if key in spec:
-            _numbers(f"reference.{key}", spec[key], 2)
-    for key in ("amplitude", "omega", "t0"):
-        if key in spec:
-            _number(f"reference.{key}", spec[key])
-    if kind == "min_jerk":
-        if "stop" not in spec or "duration" not in spec:
-            raise ValueError("reference: min_jerk needs stop = [y1, y2] and duration")
-        _number("reference.duration", spec["duration"], positive=True)
+    kind = check_kinded("reference", spec, _BY_NAME, ignore=("_base_dir",))
     if kind == "step_ramp":
-        corners = _numbers("reference.corners", spec.get("corners", list(STEP_RAMP_CORNERS)))
-        _numbers("reference.slopes", spec.get("slopes", list(STEP_RAMP_SLOPES)), len(corners) + 1)
-        if any(b <= a for a, b in itertools.pairwise(corners)) or (corners and corners[0] <= 0):
-            raise ValueError(f"reference.corners: {corners!r} must be positive and increasing")
-    if kind == "multisine":
-        comps = spec.get("components")
-        if not isinstance(comps, list) or not comps:
-            raise ValueError("reference.components: expected [[amplitude, omega, phase], ...]")
-        for j, c in enumerate(comps):
-            _numbers(f"reference.components[{j}]", c, 3)
-    if kind == "table" and not isinstance(spec.get("path"), str):
-        raise ValueError(f"reference.path: expected a file name, got {spec.get('path')!r}")
+        corners = spec.get("corners", list(STEP_RAMP_CORNERS))
+        slopes = spec.get("slopes", list(STEP_RAMP_SLOPES))
+        if len(slopes) != len(corners) + 1:
+            raise ValueError(f"reference.slopes: expected {len(corners) + 1} slopes (one more than corners), "
+                             f"got {slopes!r}")
+        if any(b <= a for a, b in itertools.pairwise(corners)):
+            raise ValueError(f"reference.corners: {corners!r} must be increasing")
+
+
+def resolved(spec: dict) -> dict:
+    """A valid reference table with every field its kind takes (defaults filled in)."""
+    return {**spec, **copy.deepcopy(kinded_defaults(spec, _BY_NAME))}
 
 
 def build(spec: dict, base_dir: str | Path | None = None) -> Reference:
     """A Reference from its scenario table (refused with a ValueError naming the field if bad)."""
     validate(spec)
-    kind = spec["kind"]
-    off = spec.get("offset", [0.2, 0.3])
+    r = resolved(spec)
+    kind = r["kind"]
+    if kind == "table":
+        return table_reference(Path(r["path"]) if base_dir is None else Path(base_dir) / r["path"])
+    off = r["offset"]
     if kind == "sine":
-        return Reference(SINE, [off[0], off[1], spec.get("amplitude", 1.0), spec.get("omega", 2.0)])
+        return Reference(SINE, [off[0], off[1], r["amplitude"], r["omega"]])
     if kind == "step_ramp":
-        slopes = spec.get("slopes", list(STEP_RAMP_SLOPES))
-        corners = spec.get("corners", list(STEP_RAMP_CORNERS))
+        corners, slopes = r["corners"], r["slopes"]
         return Reference(STEP_RAMP, [off[0], off[1], len(corners), *corners, *slopes], corners=corners)
     if kind == "multisine":
-        comps = spec["components"]  # [[amplitude, omega, phase], ...] applied to both joints
+        comps = r["components"]  # applied to both joints
         return Reference(MULTISINE, [off[0], off[1], len(comps), *np.ravel(comps)])
-    if kind == "min_jerk":
-        start, stop = spec.get("start", off), spec["stop"]
-        return Reference(MIN_JERK, [start[0], start[1], stop[0], stop[1], spec.get("t0", 0.0),
-                                    spec["duration"]])
-    return table_reference(Path(spec["path"]) if base_dir is None else Path(base_dir) / spec["path"])
+    start, stop = r["start"], r["stop"]
+    return Reference(MIN_JERK, [start[0], start[1], stop[0], stop[1], r["t0"], r["duration"]])
 
 
 def table_reference(path: Path) -> Reference:

@@ -4,11 +4,18 @@
 TOML) and ``with_overrides`` takes ``key.path=value`` settings; all refuse bad input with a
 ValueError naming the field. ``set_field`` is the one dotted-path setter: ``--set`` and
 campaign axes both go through it.
+
+``FIELDS`` is the one table of scenario fields (type, unit, default, bounds, description):
+defaults, checks and docs/scenario.md come from it. The plant's and the nominal model's fields
+are the plant FMU's parameters (crtube.fmu.variables), the reference's come from
+references.py. A field's default may depend on ``controller.law`` (``Field.by_law``,
+``defaults_for``).
 """
 
 from __future__ import annotations
 
 import copy
+import functools
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -19,54 +26,134 @@ import numpy as np
 from crtube.fmu import variables
 
 from . import law, nominal, references
+from .fields import (
+    CHOICE,
+    NUMBER,
+    PAIR,
+    Q0,
+    WHOLE,
+    Field,
+    SameAs,
+    check_fields,
+    index,
+    refuse_unknown,
+    rows,
+    table,
+)
 from .layouts import Param
 
-CONTROLLER_DEFAULTS: dict[str, Any] = {
-    "law": "proposed", "boundary": "tube", "Tp": 0.25, "sigma": 1.0, "delta": 1.0, "mu_max": 1e3,
-    "mu_const": 4.0, "gamma_a": 1000.0, "gamma_c": 1000.0, "Gamma_a": 1.0, "Gamma_c": 1.0, "rho": 1.0,
-    "neurons": 5, "s_scale": 1.0, "q0": 2.0, "q_inf": 0.01, "alpha": 1.0, "Tc": 0.25, "lambda_lo": 0.5,
-    "lambda_hi": 0.5, "eps_min": 1e-6, "funnel_a": 10.0, "kp": 400.0, "kd": 40.0, "smc_lambda": 8.0,
-    "smc_T": 0.5, "smc_p": 0.5, "smc_k": 5.0, "smc_phi": 0.01,
-}
-DISTURBANCE_DEFAULTS: dict[str, Any] = {
-    "sines": [],            # [[joint (1|2), amplitude N.m, frequency Hz, phase rad], ...]
-    "steps": [],            # [[joint, time s, amplitude N.m], ...]
-    "torque_noise": 0.0,    # standard deviation [N.m] of band-limited torque noise
-    "noise_dt": 1e-3,       # its sample period [s] (linear interpolation between samples)
-    "theta_noise": 0.0,     # measurement noise std [rad], on its own grid of meas_noise_dt
-    "omega_noise": 0.0,     # [rad/s]
-    "meas_noise_dt": 1e-4,
-    "delay_steps": 0,       # sensor/computation delay in whole control periods
-    "u_max": math.inf,      # actuator saturation |u_i| <= u_max [N.m]
-}
-MISMATCH_KEYS = ("m", "E", "J", "l", "b")
-SIM_DEFAULTS: dict[str, Any] = {"h": 1e-5, "duration": 10.0, "substeps": 1, "record_every": 1e-3,
-                                "interface": "ModelExchange", "method": "fast", "seed": 0}
 METHODS = ("fast", "fmpy", "continuous")
+INTERFACES = ("ModelExchange", "CoSimulation")
+# mismatch.KEY scales these plant parameters; the nominal model keeps the unscaled ones
+MISMATCH_SCALES = {"m": ("m1", "m2"), "E": ("E",), "J": ("J1", "J2"), "l": ("l1", "l2"), "b": ("b1", "b2")}
+MISMATCH_KEYS = tuple(MISMATCH_SCALES)
+
+def _plant_field(section: str, v: variables.Variable) -> Field:
+    default: Any = (int(v.start or 0) if v.integer else float(v.start or 0.0)) if section == "plant" \
+        else SameAs(f"plant.{v.name}")
+    return Field(section, v.name, WHOLE if v.integer else NUMBER, v.unit, default, v.description,
+                 problem=functools.partial(variables.check_parameter, v.name), bounds_doc=_fmu_bounds(v))
 
 
-def _check_number(path: str, value, *, positive=False, nonnegative=False, integer=False):
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{path}: expected a number, got {value!r}")
-    if integer and int(value) != value:
-        raise ValueError(f"{path}: expected a whole number, got {value!r}")
-    if not math.isfinite(value) and not (path.endswith("u_max") and value == math.inf):
-        raise ValueError(f"{path}: {value!r} is not finite")
-    if positive and not value > 0:
-        raise ValueError(f"{path}: {value!r} must be > 0")
-    if nonnegative and not value >= 0:
-        raise ValueError(f"{path}: {value!r} must be >= 0")
+def _fmu_bounds(v: variables.Variable) -> str:
+    if v.min is None and v.max is None:
+        return ""
+    return v.bounds_problem.removeprefix("must be ").replace(">=", "≥").replace("<=", "≤")
 
 
-def _choice(path: str, value, options) -> None:
-    if not isinstance(value, str) or value not in options:
-        raise ValueError(f"{path}: {value!r} is not one of {', '.join(options)}")
+C, D, S = "controller", "disturbances", "sim"
+FIELDS: tuple[Field, ...] = (
+    *references.FIELDS,
+    Field(C, "law", CHOICE, None, "proposed", "control law: the paper's, an ablation or a baseline",
+          choices=tuple(law.LAWS)),
+    Field(C, "boundary", CHOICE, None, "tube", "the paper's monotone tube or a classic funnel",
+          choices=tuple(law.BOUNDARIES)),
+    Field(C, "Tp", NUMBER, "s", 0.25, "prescribed time: mu = sigma/(Tp - t) before it, delta after", gt=0),
+    Field(C, "sigma", NUMBER, "1", 1.0, "numerator of the prescribed-time gain mu", gt=0),
+    Field(C, "delta", NUMBER, "1/s", 1.0, "the gain mu after Tp", gt=0),
+    Field(C, "mu_max", NUMBER, "1/s", 1e3, "cap of mu before Tp", gt=0),
+    Field(C, "mu_const", NUMBER, "1/s", 4.0, "the constant mu of const_mu", gt=0),
+    Field(C, "gamma_a", NUMBER, "1/s", 1000.0, "gain on s, (mu + gamma) s, gamma the mean of gamma_a and gamma_c",
+          ge=0),
+    Field(C, "gamma_c", NUMBER, "1/s", 1000.0, "see gamma_a", ge=0),
+    Field(C, "Gamma_a", NUMBER, None, 1.0, "actor learning rate: dW_a/dt = -Gamma_a mu (W_a - W_c)", ge=0),
+    Field(C, "Gamma_c", NUMBER, None, 1.0, "critic learning rate: dW_c/dt = -Gamma_c (Phi s' + mu W_c)", ge=0),
+    Field(C, "rho", NUMBER, "1", 1.0, "width of the RBF activations exp(-|s - m_k|^2/rho^2)", gt=0),
+    Field(C, "neurons", WHOLE, None, 5, "RBF neurons, centres evenly on [-1, 1] (1, 1)", gt=0, le=law.MAX_NEURONS),
+    Field(C, "s_scale", NUMBER, "s", 1.0, "scale of s at the network's input", ge=0),
+    Field(C, "q0", Q0, "1 (funnel: rad)", 2.0,
+          'tube: q0 of csch(q0 + alpha t/(Tc - t)); funnel: rho0; per joint as a pair; "auto" centres e(0)', gt=0),
+    Field(C, "q_inf", NUMBER, "rad", 0.01, "final size of the tube (funnel): q after Tc", gt=0),
+    Field(C, "alpha", NUMBER, "1", 1.0, "rate of the tube: csch(q0 + alpha t/(Tc - t)) + q_inf", gt=0),
+    Field(C, "Tc", NUMBER, "s", 0.25, "time at which the tube reaches q_inf", gt=0),
+    Field(C, "lambda_lo", NUMBER, "1", 0.5, "lower bound at -lambda_lo q (shifted by sign(e(0)) (q - q_inf))",
+          gt=0),
+    Field(C, "lambda_hi", NUMBER, "1", 0.5, "upper bound at +lambda_hi q (shifted likewise)", gt=0),
+    Field(C, "eps_min", NUMBER, "1", 1e-6, "the transformed error is clamped into (eps_min, 1 - eps_min)",
+          gt=0, lt=0.5),
+    Field(C, "funnel_a", NUMBER, "1/s", 10.0, "decay rate of the funnel (rho0 - q_inf) exp(-funnel_a t) + q_inf",
+          gt=0),
+    Field(C, "kp", NUMBER, "1/s2", 400.0, "computed_torque_pd: proportional gain", gt=0),
+    Field(C, "kd", NUMBER, "1/s", 40.0, "computed_torque_pd: derivative gain", gt=0),
+    Field(C, "smc_lambda", NUMBER, "1/s", 8.0, "pt_smc: sliding surface s = de + smc_lambda e", gt=0),
+    Field(C, "smc_T", NUMBER, "s", 0.5, "pt_smc: predefined time of the reaching law", gt=0),
+    Field(C, "smc_p", NUMBER, "1", 0.5, "pt_smc: exponent of the reaching law", gt=0),
+    Field(C, "smc_k", NUMBER, "1/s", 5.0, "pt_smc: linear term -smc_k s of the reaching law", ge=0),
+    Field(C, "smc_phi", NUMBER, "rad/s", 0.01, "pt_smc: boundary layer, tanh(s/smc_phi) for sign(s)", gt=0),
+    *(_plant_field("plant", v) for v in variables.PLANT_PARAMETERS),
+    *(Field("mismatch", k, NUMBER, "1", 1.0, "factor on plant." + " and plant.".join(names), gt=0)
+      for k, names in MISMATCH_SCALES.items()),
+    *(_plant_field("model", v) for v in variables.PLANT_PARAMETERS),
+    Field(D, "sines", rows(("joint", "amplitude", "frequency", "phase"), 0), "-, N.m, Hz, rad", [],
+          "sinusoidal torques amplitude sin(2 pi frequency t + phase) on a joint (1 or 2)"),
+    Field(D, "steps", rows(("joint", "time", "amplitude"), 0), "-, s, N.m", [],
+          "torque steps: amplitude on a joint (1 or 2) from time on"),
+    Field(D, "torque_noise", NUMBER, "N.m", 0.0, "standard deviation of the torque noise on each joint", ge=0),
+    Field(D, "noise_dt", NUMBER, "s", 1e-3, "sample period of the torque noise (linear between samples)", gt=0),
+    Field(D, "theta_noise", NUMBER, "rad", 0.0, "standard deviation of the noise on the measured theta", ge=0),
+    Field(D, "omega_noise", NUMBER, "rad/s", 0.0, "standard deviation of the noise on the measured omega", ge=0),
+    Field(D, "meas_noise_dt", NUMBER, "s", 1e-4, "sample period of the measurement noise", gt=0),
+    Field(D, "delay_steps", WHOLE, None, 0, "measurement delay in whole control periods h", ge=0),
+    Field(D, "u_max", NUMBER, "N.m", math.inf, "actuator saturation |u_i| <= u_max", gt=0, inf_ok=True),
+    Field("initial", "theta", PAIR, "rad", [0.0, 0.0], "bending angles at t = 0"),
+    Field("initial", "omega", PAIR, "rad/s", [0.0, 0.0], "bending rates at t = 0"),
+    Field(S, "h", NUMBER, "s", 1e-5, "communication step: the controller runs every h, its torque held", gt=0),
+    Field(S, "duration", NUMBER, "s", 10.0, "length of the run", gt=0),
+    Field(S, "substeps", WHOLE, None, 1, "RK4 sub-steps of the plant per h (CoSimulation: max_step = h/substeps)",
+          ge=1),
+    Field(S, "record_every", NUMBER, "s", 1e-3, "period of the recorded time series, rounded to whole steps h",
+          gt=0),
+    Field(S, "interface", CHOICE, None, "ModelExchange", "the plant FMU's interface: RK4 in crtube, or its doStep",
+          choices=INTERFACES),
+    Field(S, "method", CHOICE, None, "fast", "fast: the compiled loop; fmpy: the same through fmpy; continuous: "
+          "one ODE", choices=METHODS),
+    Field(S, "seed", WHOLE, None, 0, "seed of the noise sources (a campaign derives each run's from its id)",
+          ge=0),
+)
+del C, D, S
+SECTIONS = ("reference", "controller", "plant", "mismatch", "model", "disturbances", "initial", "sim")
+# these hold every field, at its default unless given; the others only what was given
+RESOLVED = ("controller", "disturbances", "initial", "sim")
+BY_SECTION = index(FIELDS)  # section -> name -> Field
 
 
-def _table(path: str, value) -> dict:
-    if not isinstance(value, dict):
-        raise ValueError(f"{path}: expected a table, got {value!r}")
-    return dict(value)
+def defaults_for(section: str, law: str | None = None) -> dict[str, Any]:
+    """The defaults of a section's fields under control law ``law`` (None: the default law's);
+    a model field's default is the plant's."""
+    law = law or BY_SECTION["controller"]["law"].default
+    out = {}
+    for name, f in BY_SECTION[section].items():
+        d = f.default_for(law)
+        if isinstance(d, SameAs) and "." in d.name:
+            other, key = d.name.split(".")
+            d = BY_SECTION[other][key].default_for(law)
+        out[name] = copy.deepcopy(d)
+    return out
+
+
+CONTROLLER_DEFAULTS: dict[str, Any] = defaults_for("controller")
+DISTURBANCE_DEFAULTS: dict[str, Any] = defaults_for("disturbances")
+SIM_DEFAULTS: dict[str, Any] = defaults_for("sim")
 
 
 def set_field(d: dict, path: str, value) -> None:
@@ -92,30 +179,31 @@ def parse_setting(item: str) -> tuple[str, Any]:
         raise ValueError(f"--set {item!r}: expected section.key=value, e.g. controller.Tp=0.5")
     try:
         return key, tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
+    except ValueError:  # TOMLDecodeError, or an integer of more digits than Python converts
         return key, raw  # a bare word such as funnel
 
 
-def _merge(path: str, defaults: dict, given: dict | None) -> dict:
-    given = given or {}
-    if not isinstance(given, dict):
-        raise ValueError(f"{path}: expected a table, got {given!r}")
-    unknown = sorted(set(given) - set(defaults))
-    if unknown:
-        raise ValueError(f"{path}.{unknown[0]}: unknown field (known: {', '.join(sorted(defaults))})")
-    return {**copy.deepcopy(defaults), **given}
+def _given(path: str, value) -> dict:
+    return {} if value is None else dict(table(path, value))
+
+
+def _resolve(section: str, given, law_name) -> dict:
+    """A section holding every field: the given values over the defaults under the given law."""
+    given = _given(section, given)
+    refuse_unknown(section, given, BY_SECTION[section])
+    return {**defaults_for(section, law_name if isinstance(law_name, str) else None), **given}
 
 
 @dataclass(frozen=True)
 class Scenario:
     reference: dict = field(default_factory=lambda: {"kind": "sine"})
-    controller: dict = field(default_factory=lambda: dict(CONTROLLER_DEFAULTS))
+    controller: dict = field(default_factory=lambda: defaults_for("controller"))
     plant: dict = field(default_factory=dict)          # FMU parameter values (the true plant)
     mismatch: dict = field(default_factory=dict)       # scale factors on the plant, the model keeps nominal
     model: dict = field(default_factory=dict)          # the controller's nominal model parameters
-    disturbances: dict = field(default_factory=lambda: dict(DISTURBANCE_DEFAULTS))
-    initial: dict = field(default_factory=lambda: {"theta": [0.0, 0.0], "omega": [0.0, 0.0]})
-    sim: dict = field(default_factory=lambda: dict(SIM_DEFAULTS))
+    disturbances: dict = field(default_factory=lambda: defaults_for("disturbances"))
+    initial: dict = field(default_factory=lambda: defaults_for("initial"))
+    sim: dict = field(default_factory=lambda: defaults_for("sim"))
     name: str = "scenario"
     base_dir: str | None = None  # where a table reference's relative path starts; not part of the run
 
@@ -136,18 +224,17 @@ class Scenario:
     def from_dict(cls, d: dict, name: str = "scenario", base_dir: str | Path | None = None) -> Scenario:
         if not isinstance(d, dict):
             raise ValueError(f"scenario: expected a table, got {d!r}")
-        known = {"reference", "controller", "plant", "mismatch", "model", "disturbances", "initial", "sim", "name"}
-        unknown = sorted(set(d) - known)
+        known = {*SECTIONS, "name"}
+        unknown = sorted(set(d) - known, key=str)
         if unknown:
             raise ValueError(f"{unknown[0]}: unknown field (known: {', '.join(sorted(known))})")
-        s = cls(reference=_table("reference", d.get("reference", {"kind": "sine"})),
-                controller=_merge("controller", CONTROLLER_DEFAULTS, d.get("controller")),
-                plant=_table("plant", d.get("plant", {})), mismatch=_table("mismatch", d.get("mismatch", {})),
-                model=_table("model", d.get("model", {})),
-                disturbances=_merge("disturbances", DISTURBANCE_DEFAULTS, d.get("disturbances")),
-                initial=_merge("initial", {"theta": [0.0, 0.0], "omega": [0.0, 0.0]}, d.get("initial")),
-                sim=_merge("sim", SIM_DEFAULTS, d.get("sim")), name=str(d.get("name", name)),
-                base_dir=None if base_dir is None else str(base_dir))
+        controller = _given("controller", d.get("controller"))
+        law_name = controller.get("law")
+        s = cls(reference=_given("reference", d.get("reference", {"kind": "sine"})),
+                plant=_given("plant", d.get("plant")), mismatch=_given("mismatch", d.get("mismatch")),
+                model=_given("model", d.get("model")),
+                **{section: _resolve(section, d.get(section), law_name) for section in RESOLVED},
+                name=str(d.get("name", name)), base_dir=None if base_dir is None else str(base_dir))
         s.validate()
         return s
 
@@ -157,45 +244,33 @@ class Scenario:
                 "disturbances": self.disturbances, "initial": self.initial, "sim": self.sim}
 
     def with_overrides(self, settings: list[str]) -> Scenario:
-        """Apply ``section.key=value`` settings (value parsed as TOML: 0.5, "funnel", [1, 2])."""
+        """Apply ``section.key=value`` settings (value parsed as TOML: 0.5, "funnel", [1, 2]).
+
+        A setting of controller.law moves the controller fields still at the old law's default
+        to the new law's, where the two differ; fields set here keep their values."""
         d = copy.deepcopy(self.to_dict())
-        for item in settings:
-            set_field(d, *parse_setting(item))
+        parsed = [parse_setting(item) for item in settings]
+        for key, value in parsed:
+            set_field(d, key, value)
+        controller: dict = d["controller"]  # a table still: set_field replaces no table
+        old, new = self.controller.get("law"), controller.get("law")
+        if isinstance(new, str) and new != old and new in law.LAWS:
+            given = {key.split(".", 1)[1] for key, _ in parsed if key.startswith("controller.")}
+            was, now = defaults_for("controller", old), defaults_for("controller", new)
+            for k, v in list(controller.items()):
+                if k not in given and k in was and type(v) is type(was[k]) and v == was[k] and now[k] != was[k]:
+                    controller[k] = now[k]
         return Scenario.from_dict(d, self.name, self.base_dir)
 
     # ---- validation ----------------------------------------------------------------------
 
     def validate(self) -> None:
-        c, sim, dist = self.controller, self.sim, self.disturbances
-        _choice("controller.law", c["law"], law.LAWS)
-        _choice("controller.boundary", c["boundary"], law.BOUNDARIES)
-        for key in ("Tp", "sigma", "delta", "mu_max", "mu_const", "rho", "q_inf", "alpha", "Tc", "lambda_lo",
-                    "lambda_hi", "eps_min", "funnel_a", "kp", "kd", "smc_lambda", "smc_T", "smc_p", "smc_phi"):
-            _check_number(f"controller.{key}", c[key], positive=True)
-        for key in ("gamma_a", "gamma_c", "Gamma_a", "Gamma_c", "smc_k", "s_scale"):
-            _check_number(f"controller.{key}", c[key], nonnegative=True)
-        _check_number("controller.neurons", c["neurons"], positive=True, integer=True)
-        if c["neurons"] > law.MAX_NEURONS:
-            raise ValueError(f"controller.neurons: {c['neurons']} is more than {law.MAX_NEURONS}")
-        if not c["eps_min"] < 0.5:
-            raise ValueError(f"controller.eps_min: {c['eps_min']!r} must be < 0.5")
-        if c["q0"] != "auto" or isinstance(c["q0"], bool):
-            q0 = c["q0"] if isinstance(c["q0"], list) else [c["q0"], c["q0"]]
-            if len(q0) != 2:
-                raise ValueError("controller.q0: expected a number, [q0_1, q0_2] or \"auto\"")
-            for i, v in enumerate(q0):
-                _check_number(f"controller.q0[{i}]", v, positive=True)
-        for key, value in sim.items():
-            if key == "interface":
-                _choice("sim.interface", value, ("ModelExchange", "CoSimulation"))
-            elif key == "method":
-                _choice("sim.method", value, METHODS)
-            elif key in ("substeps", "seed"):
-                _check_number(f"sim.{key}", value, nonnegative=True, integer=True)
-            else:
-                _check_number(f"sim.{key}", value, positive=True)
-        if sim["substeps"] < 1:
-            raise ValueError("sim.substeps: must be >= 1")
+        """Refuse anything a run could not take, naming the field: each field against the table,
+        then what involves several."""
+        for section in SECTIONS[1:]:
+            check_fields(section, table(section, getattr(self, section)), BY_SECTION[section],
+                         complete=section in RESOLVED)
+        c, sim = self.controller, self.sim
         h = sim["h"]
         if not h < c["Tp"]:
             raise ValueError(f"sim.h: {h!r} must be smaller than controller.Tp = {c['Tp']!r}")
@@ -205,41 +280,12 @@ class Scenario:
                              "sampled sliding surface; reduce h or mu_max")
         if sim["record_every"] < h:
             raise ValueError(f"sim.record_every: {sim['record_every']!r} is shorter than sim.h = {h!r}")
-        for key in ("torque_noise", "theta_noise", "omega_noise"):
-            _check_number(f"disturbances.{key}", dist[key], nonnegative=True)
-        for key in ("noise_dt", "meas_noise_dt", "u_max"):
-            _check_number(f"disturbances.{key}", dist[key], positive=True)
-        _check_number("disturbances.delay_steps", dist["delay_steps"], nonnegative=True, integer=True)
-        for key, n in (("sines", 4), ("steps", 3)):
-            rows = dist[key]
-            if not isinstance(rows, list) or any(not isinstance(r, list) or len(r) != n for r in rows):
-                raise ValueError(f"disturbances.{key}: expected a list of [{n} numbers] rows")
-            for j, r in enumerate(rows):
-                for k, v in enumerate(r):
-                    _check_number(f"disturbances.{key}[{j}][{k}]", v)
-                if r[0] not in (1, 2):
-                    raise ValueError(f"disturbances.{key}[{j}][0]: joint {r[0]!r} is not 1 or 2")
-        for section in ("plant", "model"):
-            for key, value in getattr(self, section).items():
-                if key not in nominal.PARAMS:
-                    raise ValueError(f"{section}.{key}: unknown field (known: {', '.join(nominal.PARAMS)})")
-                _check_number(f"{section}.{key}", value)
-        for key, value in self.mismatch.items():
-            if key not in MISMATCH_KEYS:
-                raise ValueError(f"mismatch.{key}: unknown field (known: {', '.join(MISMATCH_KEYS)})")
-            _check_number(f"mismatch.{key}", value, positive=True)
         # the FMU's own bounds, from its variable table: refused here, before the FMU sees them
         for section, params in (("plant", self.plant_parameters()), ("model", self.model_parameters())):
             for key, value in params.items():
                 problem = variables.check_parameter(key, value)
                 if problem:
                     raise ValueError(f"{section}.{key}: {value!r} {problem}")
-        for key in ("theta", "omega"):
-            v = self.initial[key]
-            if not isinstance(v, list) or len(v) != 2:
-                raise ValueError(f"initial.{key}: expected [value_1, value_2]")
-            for i, x in enumerate(v):
-                _check_number(f"initial.{key}[{i}]", x)
         ref = references.build(self.reference, self.base_dir)
         self._check_inside_tube(ref)
 
@@ -263,9 +309,8 @@ class Scenario:
 
     def plant_parameters(self) -> dict:
         p = {**nominal.DEFAULTS, **self.plant}
-        scale = {"m": ("m1", "m2"), "E": ("E",), "J": ("J1", "J2"), "l": ("l1", "l2"), "b": ("b1", "b2")}
         for key, factor in self.mismatch.items():
-            for name in scale[key]:
+            for name in MISMATCH_SCALES[key]:
                 p[name] = p[name] * factor
         return p
 

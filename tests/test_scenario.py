@@ -1,0 +1,123 @@
+"""The scenario field table: defaults and checks from one table."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+from crtube.controller import Scenario, paper_case, references, scenario
+from crtube.controller.fields import REQUIRED, SameAs
+from crtube.fmu import variables
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def refusal(d: dict | None = None, settings: list[str] = ()) -> str:
+    """The one-line message a scenario is refused with."""
+    with pytest.raises(ValueError) as exc:
+        paper_case(1).with_overrides(list(settings)) if d is None else Scenario.from_dict(d)
+    message = str(exc.value)
+    assert "\n" not in message
+    return message
+
+
+# ---- one table ----------------------------------------------------------------------------------
+
+def test_every_field_has_a_type_a_description_and_a_default_its_own_check_accepts():
+    for f in scenario.FIELDS:
+        assert f.type.name and f.description and f.section and f.name, f
+        if f.default is REQUIRED or isinstance(f.default, SameAs):
+            continue
+        f.check(f.path, f.default)
+    Scenario().validate()
+    assert scenario.CONTROLLER_DEFAULTS == scenario.defaults_for("controller")
+
+
+def test_plant_and_model_fields_are_the_fmus_parameter_table():
+    for section in ("plant", "model"):
+        fields = scenario.BY_SECTION[section]
+        assert list(fields) == [v.name for v in variables.PLANT_PARAMETERS]
+        assert {k: f.unit for k, f in fields.items()} == {v.name: v.unit for v in variables.PLANT_PARAMETERS}
+    assert scenario.defaults_for("plant") == variables.parameter_defaults() == scenario.defaults_for("model")
+    assert scenario.MISMATCH_KEYS == tuple(scenario.BY_SECTION["mismatch"])
+
+
+def test_reference_defaults_come_from_the_table():
+    for kind in ("sine", "step_ramp"):
+        explicit = references.resolved({"kind": kind})
+        assert set(explicit) - {"kind"} == {f.name for f in references.FIELDS if f.kinds and kind in f.kinds}
+        a, b = references.build({"kind": kind}), references.build(explicit)
+        assert np.array_equal(a.params, b.params) and a.kind == b.kind
+    mj = references.resolved({"kind": "min_jerk", "offset": [0.1, 0.2], "stop": [0.3, 0.3], "duration": 1.0})
+    assert mj["start"] == [0.1, 0.2] and mj["t0"] == 0.0
+    assert Scenario.from_dict({"reference": {}}).reference == {}  # kind defaults to sine
+
+
+def test_every_field_refuses_a_value_of_the_wrong_type_naming_it():
+    for f in scenario.FIELDS:
+        bad = {"not": "this"}
+        if f.section == "reference":
+            kind = f.kinds[0] if f.kinds else "sine"
+            needed = {g.name: [0.3, 0.3] if g.type.name.startswith("[") else ("f.csv" if g.name == "path" else 1.0)
+                      for g in references.FIELDS if g.kinds and kind in g.kinds and g.default is REQUIRED}
+            needed["components"] = [[0.1, 1.0, 0.0]] if kind == "multisine" else needed.get("components")
+            d = {"reference": {k: v for k, v in {"kind": kind, **needed, f.name: bad}.items() if v is not None}}
+        else:
+            d = {f.section: {f.name: bad}}
+        message = refusal(d)
+        assert message.startswith(f.path), (f.path, message)
+
+
+@pytest.mark.parametrize("setting,message", [
+    ("controller.Tp=-1", "controller.Tp: -1 must be > 0"),
+    ("controller.eps_min=0.5", "controller.eps_min: 0.5 must be < 0.5"),
+    ("controller.neurons=65", "controller.neurons: 65 must be <= 64"),
+    ("controller.neurons=2.5", "controller.neurons: expected a whole number, got 2.5"),
+    ("controller.q0=[1, -1]", "controller.q0[1]: -1 must be > 0"),
+    ("sim.substeps=0", "sim.substeps: 0 must be >= 1"),
+    ("sim.seed=inf", "sim.seed: inf is not finite"),
+    ("disturbances.u_max=-inf", "disturbances.u_max: -inf is not finite"),
+    ("disturbances.sines=[[3, 0.1, 1.0, 0.0]]", "disturbances.sines[0][0]: joint 3 is not 1 or 2"),
+    ("initial.theta=[0.1]", "initial.theta: expected a list of 2 numbers"),
+    ("plant.mounting=3", "plant.mounting: 3 must be a whole number from 0 to 2"),
+    ("mismatch.E=1e308", "plant.E: inf is not finite"),
+    ("reference.omega=nan", "reference.omega: nan is not finite"),
+    ("controller.Tp=1" + "0" * 400, "controller.Tp: a whole number of 1329 bits is out of range"),
+])
+def test_bad_values_are_refused_in_one_line_naming_the_field(setting, message):
+    assert refusal(settings=[setting]).startswith(message)
+
+
+def test_a_default_can_depend_on_the_law(monkeypatch):
+    tp = scenario.BY_SECTION["controller"]["Tp"]
+    monkeypatch.setitem(scenario.BY_SECTION["controller"], "Tp", dataclasses.replace(tp, by_law={"no_rl": 0.5}))
+    assert scenario.defaults_for("controller", "no_rl")["Tp"] == 0.5
+    assert scenario.defaults_for("controller")["Tp"] == 0.25
+    assert Scenario.from_dict({"controller": {"law": "no_rl"}}).controller["Tp"] == 0.5
+    # a field at the old law's default follows the new law; one set keeps its value
+    assert paper_case(1).with_overrides(['controller.law="no_rl"']).controller["Tp"] == 0.5
+    assert paper_case(1).with_overrides(['controller.law="no_rl"', "controller.Tp=0.3"]).controller["Tp"] == 0.3
+    assert paper_case(1).with_overrides(["controller.Tp=0.3"]).with_overrides(['controller.law="no_rl"']) \
+        .controller["Tp"] == 0.3
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.dictionaries(
+    st.sampled_from([*scenario.SECTIONS, "name", "x"]),
+    st.dictionaries(st.sampled_from([*{f.name for f in scenario.FIELDS}, "x"]),
+                    st.recursive(st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=4),
+                                 lambda inner: st.lists(inner, max_size=3) | st.dictionaries(
+                                     st.sampled_from(["kind", "amplitude", "joints", "time", "x"]), inner, max_size=3),
+                                 max_leaves=8), max_size=4) | st.integers(),
+    max_size=4))
+def test_random_scenarios_are_accepted_or_refused_with_a_value_error(d):
+    try:
+        Scenario.from_dict(d)
+    except ValueError as exc:
+        assert "\n" not in str(exc)
+
+
