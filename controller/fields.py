@@ -177,6 +177,12 @@ def rows(columns: tuple[str, ...], joint_column: int) -> Type:
     return Type(f"rows [{', '.join(columns)}]", check)
 
 
+def _joints(path: str, v, f: Field) -> None:
+    if not isinstance(v, list) or not v or any(isinstance(j, bool) or j not in (1, 2) for j in v) \
+            or len(set(v)) != len(v):
+        raise ValueError(f"{path}: expected [1], [2] or [1, 2], got {v!r}")
+
+
 def _triples(path: str, v, f: Field) -> None:
     if not isinstance(v, list) or not v:
         raise ValueError(f"{path}: expected [[amplitude, omega, phase], ...], got {v!r}")
@@ -191,6 +197,7 @@ FILE = Type("file name", _text)
 PAIR = Type("[number, number]", _numbers(2))
 NUMBERS = Type("list of numbers", _numbers(None))
 Q0 = Type('number, [number, number] or "auto"', _q0)
+JOINTS = Type("list of joints", _joints)
 TRIPLES = Type("rows [amplitude, omega, phase]", _triples)
 
 

@@ -7,9 +7,9 @@ campaign axes both go through it.
 
 ``FIELDS`` is the one table of scenario fields (type, unit, default, bounds, description):
 defaults, checks and docs/scenario.md come from it. The plant's and the nominal model's fields
-are the plant FMU's parameters (crtube.fmu.variables), the reference's come from
-references.py. A field's default may depend on ``controller.law`` (``Field.by_law``,
-``defaults_for``).
+are the plant FMU's parameters (crtube.fmu.variables), the reference's and the disturbance
+components' fields come from references.py and disturbances.py. A field's default may depend
+on ``controller.law`` (``Field.by_law``, ``defaults_for``).
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from __future__ import annotations
 import copy
 import functools
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,7 +26,7 @@ from typing import Any
 import numpy as np
 from crtube.fmu import variables
 
-from . import law, nominal, references
+from . import disturbances, law, nominal, references
 from .fields import (
     CHOICE,
     NUMBER,
@@ -34,8 +35,11 @@ from .fields import (
     WHOLE,
     Field,
     SameAs,
+    Type,
     check_fields,
+    check_kinded,
     index,
+    kinded_defaults,
     refuse_unknown,
     rows,
     table,
@@ -47,6 +51,18 @@ INTERFACES = ("ModelExchange", "CoSimulation")
 # mismatch.KEY scales these plant parameters; the nominal model keeps the unscaled ones
 MISMATCH_SCALES = {"m": ("m1", "m2"), "E": ("E",), "J": ("J1", "J2"), "l": ("l1", "l2"), "b": ("b1", "b2")}
 MISMATCH_KEYS = tuple(MISMATCH_SCALES)
+
+def _components(path: str, value, f: Field) -> None:
+    table(path, value)
+    for name, c in value.items():
+        if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_-]+", name):
+            raise ValueError(f"{path}.{name}: a component's name is letters, digits, _ and - (a key path part)")
+        check_kinded(f"{path}.{name}", c, _COMPONENT_FIELDS)
+
+
+COMPONENTS = Type("tables by name", _components)
+_COMPONENT_FIELDS = {f.name: f for f in disturbances.COMPONENT_FIELDS}
+
 
 def _plant_field(section: str, v: variables.Variable) -> Field:
     default: Any = (int(v.start or 0) if v.integer else float(v.start or 0.0)) if section == "plant" \
@@ -115,6 +131,8 @@ FIELDS: tuple[Field, ...] = (
     Field(D, "meas_noise_dt", NUMBER, "s", 1e-4, "sample period of the measurement noise", gt=0),
     Field(D, "delay_steps", WHOLE, None, 0, "measurement delay in whole control periods h", ge=0),
     Field(D, "u_max", NUMBER, "N.m", math.inf, "actuator saturation |u_i| <= u_max", gt=0, inf_ok=True),
+    Field(D, "components", COMPONENTS, None, {}, "named sines and steps (below), each a table of its own"),
+    *disturbances.COMPONENT_FIELDS,
     Field("initial", "theta", PAIR, "rad", [0.0, 0.0], "bending angles at t = 0"),
     Field("initial", "omega", PAIR, "rad/s", [0.0, 0.0], "bending rates at t = 0"),
     Field(S, "h", NUMBER, "s", 1e-5, "communication step: the controller runs every h, its torque held", gt=0),
@@ -191,7 +209,13 @@ def _resolve(section: str, given, law_name) -> dict:
     """A section holding every field: the given values over the defaults under the given law."""
     given = _given(section, given)
     refuse_unknown(section, given, BY_SECTION[section])
-    return {**defaults_for(section, law_name if isinstance(law_name, str) else None), **given}
+    values = {**defaults_for(section, law_name if isinstance(law_name, str) else None), **given}
+    if section == "disturbances":
+        comps = values["components"]
+        BY_SECTION[section]["components"].check("disturbances.components", comps)
+        values["components"] = {name: {**c, **copy.deepcopy(kinded_defaults(c, _COMPONENT_FIELDS))}
+                                for name, c in comps.items()}
+    return values
 
 
 @dataclass(frozen=True)

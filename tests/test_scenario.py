@@ -1,4 +1,5 @@
-"""The scenario field table: defaults and checks from one table."""
+"""The scenario field table: defaults and checks from one table; named
+disturbance components."""
 
 from __future__ import annotations
 
@@ -7,13 +8,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from crtube.controller import Scenario, paper_case, references, scenario
+from crtube.campaigns import parse
+from crtube.controller import Scenario, disturbances, paper_case, references, scenario, simulate
 from crtube.controller.fields import REQUIRED, SameAs
 from crtube.fmu import variables
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 ROOT = Path(__file__).resolve().parents[1]
+RESPIRATION = {"kind": "sine", "amplitude": 0.05, "frequency": 0.25, "joints": [1, 2]}
+RESPIRATION_TOML = '{ kind = "sine", amplitude = 0.05, frequency = 0.25, joints = [1, 2] }'
 
 
 def refusal(d: dict | None = None, settings: list[str] = ()) -> str:
@@ -59,17 +63,23 @@ def test_reference_defaults_come_from_the_table():
 
 def test_every_field_refuses_a_value_of_the_wrong_type_naming_it():
     for f in scenario.FIELDS:
-        bad = {"not": "this"}
+        bad = {"not": "this"} if f.name != "components" else {"x": 1}
         if f.section == "reference":
             kind = f.kinds[0] if f.kinds else "sine"
             needed = {g.name: [0.3, 0.3] if g.type.name.startswith("[") else ("f.csv" if g.name == "path" else 1.0)
                       for g in references.FIELDS if g.kinds and kind in g.kinds and g.default is REQUIRED}
             needed["components"] = [[0.1, 1.0, 0.0]] if kind == "multisine" else needed.get("components")
             d = {"reference": {k: v for k, v in {"kind": kind, **needed, f.name: bad}.items() if v is not None}}
+        elif f.section.startswith("disturbances.components"):
+            d = {"disturbances": {"components": {"c": {**RESPIRATION, "kind": (f.kinds or ("sine",))[0],
+                                                       f.name: bad}}}}
+            if d["disturbances"]["components"]["c"]["kind"] == "step":
+                d["disturbances"]["components"]["c"].pop("frequency")
+                d["disturbances"]["components"]["c"].setdefault("time", 1.0)
         else:
             d = {f.section: {f.name: bad}}
         message = refusal(d)
-        assert message.startswith(f.path), (f.path, message)
+        assert message.startswith(f.path.replace("NAME", "c")), (f.path, message)
 
 
 @pytest.mark.parametrize("setting,message", [
@@ -108,7 +118,7 @@ def test_a_default_can_depend_on_the_law(monkeypatch):
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.dictionaries(
     st.sampled_from([*scenario.SECTIONS, "name", "x"]),
-    st.dictionaries(st.sampled_from([*{f.name for f in scenario.FIELDS}, "x"]),
+    st.dictionaries(st.sampled_from([*{f.name for f in scenario.FIELDS}, "respiration", "x"]),
                     st.recursive(st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=4),
                                  lambda inner: st.lists(inner, max_size=3) | st.dictionaries(
                                      st.sampled_from(["kind", "amplitude", "joints", "time", "x"]), inner, max_size=3),
@@ -121,3 +131,37 @@ def test_random_scenarios_are_accepted_or_refused_with_a_value_error(d):
         assert "\n" not in str(exc)
 
 
+# ---- named disturbance components ---------------------------------------------------------------
+
+def test_components_are_rows_of_the_sines_and_steps_arrays():
+    named = paper_case(1).with_overrides([
+        f"disturbances.components.respiration={RESPIRATION_TOML}",
+        'disturbances.components.push={kind = "step", amplitude = -0.2, time = 0.1, joints = [2]}',
+        "disturbances.sines=[[1, 0.01, 3.0, 0.5]]"])
+    assert named.disturbances["components"]["respiration"]["phase"] == 0.0
+    sines = "[[1, 0.01, 3.0, 0.5], [1, 0.05, 0.25, 0.0], [2, 0.05, 0.25, 0.0]]"
+    rows = paper_case(1).with_overrides([f"disturbances.sines={sines}", "disturbances.steps=[[2, 0.1, -0.2]]"])
+    a, b = disturbances.build(named, 1.0), disturbances.build(rows, 1.0)
+    assert np.array_equal(a.sines, b.sines) and np.array_equal(a.steps, b.steps)
+    ra = simulate(named, duration=0.2).to_pandas()
+    rb = simulate(rows, duration=0.2).to_pandas()
+    assert ra.equals(rb) and ra["d2"].iloc[-1] != 0.0
+
+
+def test_the_order_components_are_written_in_does_not_change_the_run():
+    one = {"a": RESPIRATION, "b": {**RESPIRATION, "amplitude": 0.03, "frequency": 1.7}}
+    two = dict(reversed(one.items()))
+    build = [disturbances.build(Scenario.from_dict({"disturbances": {"components": c}}), 1.0) for c in (one, two)]
+    assert np.array_equal(build[0].sines, build[1].sines)
+
+
+def test_a_campaign_sweeps_a_components_field():
+    base = {"reference": paper_case(1).reference, "sim": {"duration": 0.5},
+            "disturbances": {"components": {"respiration": RESPIRATION}}}
+    c = parse({"base": base, "grid": {"disturbances.components.respiration.amplitude": [0.0, 0.01, 0.05]}})
+    assert [r.scenario.disturbances["components"]["respiration"]["amplitude"] for r in c.runs] == [0.0, 0.01, 0.05]
+    # a misspelt name makes a component of its own, which lacks its kind
+    with pytest.raises(ValueError, match=r"disturbances\.components\.respiraton\.kind: missing"):
+        parse({"base": base, "grid": {"disturbances.components.respiraton.amplitude": [0.01]}})
+    with pytest.raises(ValueError, match=r"disturbances\.components\.respiration\.time: unknown field for kind"):
+        parse({"base": base, "grid": {"disturbances.components.respiration.time": [1.0]}})
