@@ -44,13 +44,22 @@ from .fields import (
     rows,
     table,
 )
-from .layouts import Param
+from .layouts import Param, record_columns
 
 METHODS = ("fast", "fmpy", "continuous")
 INTERFACES = ("ModelExchange", "CoSimulation")
 # mismatch.KEY scales these plant parameters; the nominal model keeps the unscaled ones
 MISMATCH_SCALES = {"m": ("m1", "m2"), "E": ("E",), "J": ("J1", "J2"), "l": ("l1", "l2"), "b": ("b1", "b2")}
 MISMATCH_KEYS = tuple(MISMATCH_SCALES)
+
+# What one run may take (docs/scenario.md), refused when the scenario is read rather than
+# failing, or exhausting the machine, once it runs.
+MAX_STEPS = 10**9                 # control steps x sub-steps: some ten minutes at 0.6 us a step
+MAX_NOISE_SAMPLES = 10**7         # per noise source (16 bytes each)
+MAX_DELAY_STEPS = 10**7           # the delay line holds 32 bytes a step
+MAX_RECORD_BYTES = 2 * 2**30      # the time series a run holds in memory
+MAX_SEED = 2**63 - 1
+
 
 def _components(path: str, value, f: Field) -> None:
     table(path, value)
@@ -146,7 +155,7 @@ FIELDS: tuple[Field, ...] = (
     Field(S, "method", CHOICE, None, "fast", "fast: the compiled loop; fmpy: the same through fmpy; continuous: "
           "one ODE", choices=METHODS),
     Field(S, "seed", WHOLE, None, 0, "seed of the noise sources (a campaign derives each run's from its id)",
-          ge=0),
+          ge=0, le=MAX_SEED),
 )
 del C, D, S
 SECTIONS = ("reference", "controller", "plant", "mismatch", "model", "disturbances", "initial", "sim")
@@ -290,7 +299,7 @@ class Scenario:
 
     def validate(self) -> None:
         """Refuse anything a run could not take, naming the field: each field against the table,
-        then what involves several."""
+        then what involves several, then what the run would cost (MAX_STEPS, ...)."""
         for section in SECTIONS[1:]:
             check_fields(section, table(section, getattr(self, section)), BY_SECTION[section],
                          complete=section in RESOLVED)
@@ -304,14 +313,59 @@ class Scenario:
                              "sampled sliding surface; reduce h or mu_max")
         if sim["record_every"] < h:
             raise ValueError(f"sim.record_every: {sim['record_every']!r} is shorter than sim.h = {h!r}")
+        if sim["record_every"] > sim["duration"]:
+            raise ValueError(f"sim.record_every: {sim['record_every']!r} is longer than the run, "
+                             f"sim.duration = {sim['duration']!r}")
         # the FMU's own bounds, from its variable table: refused here, before the FMU sees them
         for section, params in (("plant", self.plant_parameters()), ("model", self.model_parameters())):
             for key, value in params.items():
                 problem = variables.check_parameter(key, value)
                 if problem:
                     raise ValueError(f"{section}.{key}: {value!r} {problem}")
+        self._check_cost()
         ref = references.build(self.reference, self.base_dir)
         self._check_inside_tube(ref)
+
+    def control_steps(self) -> int:
+        """Control steps of one run (each one h long), as the loop counts them."""
+        return round(self.sim["duration"] / self.sim["h"])
+
+    def record_bytes(self) -> int:
+        """Bytes of one run's time series (float64 rows of ``layouts.record_columns``), as the
+        loop allocates it."""
+        rec_every = max(1, round(self.sim["record_every"] / self.sim["h"]))
+        rows = self.control_steps() // rec_every + 1
+        return rows * len(record_columns(int(self.controller["neurons"]))) * 8
+
+    def _check_cost(self) -> None:
+        sim, dist = self.sim, self.disturbances
+        h, duration, substeps = sim["h"], sim["duration"], sim["substeps"]
+        steps = duration / h
+        if not steps <= MAX_STEPS:
+            raise ValueError(f"sim.duration: {duration!r} s in steps of sim.h = {h!r} s is {steps:.3g} steps, more "
+                             f"than the {MAX_STEPS:,} a run may take")
+        if steps * substeps > MAX_STEPS:
+            raise ValueError(f"sim.substeps: {substeps!r} sub-steps in each of {round(steps):,} steps is "
+                             f"{steps * substeps:.3g}, more than the {MAX_STEPS:,} a run may take")
+        n = self.control_steps()
+        delay = dist["delay_steps"]
+        if delay > n:
+            raise ValueError(f"disturbances.delay_steps: {delay!r} is longer than the run ({n:,} steps)")
+        if delay > MAX_DELAY_STEPS:
+            raise ValueError(f"disturbances.delay_steps: {delay!r} is more than the {MAX_DELAY_STEPS:,} allowed")
+        t_end = n * h
+        for key, stds in (("noise_dt", ("torque_noise",)), ("meas_noise_dt", ("theta_noise", "omega_noise"))):
+            per_run = t_end / dist[key]
+            # as disturbances._samples draws them, and only for a source that is on
+            samples = math.ceil(per_run) + 2 if per_run <= MAX_NOISE_SAMPLES else math.inf
+            if any(dist[std] > 0 for std in stds) and samples > MAX_NOISE_SAMPLES:
+                raise ValueError(f"disturbances.{key}: {dist[key]!r} s over a {t_end:g} s run is {per_run:.3g} "
+                                 f"noise samples, more than the {MAX_NOISE_SAMPLES:,} a noise source may take")
+        size = self.record_bytes()
+        if size > MAX_RECORD_BYTES:
+            raise ValueError(f"sim.record_every: {sim['record_every']!r} s makes a time series of {size / 2**30:.3g} "
+                             f"GiB, more than the {MAX_RECORD_BYTES / 2**30:g} GiB a run may hold; record less often "
+                             "or shorten sim.duration")
 
     def _check_inside_tube(self, ref) -> None:
         e0 = self.initial_error(ref)

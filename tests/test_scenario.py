@@ -1,15 +1,20 @@
 """The scenario field table: defaults and checks from one table; named
-disturbance components."""
+disturbance components; values that could only fail at run time are refused when the scenario
+is read."""
 
 from __future__ import annotations
 
 import dataclasses
+import textwrap
 from pathlib import Path
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
 from crtube.campaigns import parse
+from crtube.cli.main import cli
 from crtube.controller import Scenario, disturbances, paper_case, references, scenario, simulate
+from crtube.controller.engine import Prepared
 from crtube.controller.fields import REQUIRED, SameAs
 from crtube.fmu import variables
 from hypothesis import HealthCheck, given, settings
@@ -129,6 +134,53 @@ def test_random_scenarios_are_accepted_or_refused_with_a_value_error(d):
         Scenario.from_dict(d)
     except ValueError as exc:
         assert "\n" not in str(exc)
+
+
+# ---- values that would only fail at run time ----------------------------------------------------
+
+@pytest.mark.parametrize("settings,key", [
+    (["sim.record_every=1e300"], "sim.record_every"),
+    (["sim.duration=1e300"], "sim.duration"),
+    (["sim.h=1e-300"], "sim.duration"),
+    (["sim.substeps=100000"], "sim.substeps"),
+    (["disturbances.delay_steps=1e15"], "disturbances.delay_steps"),
+    (["sim.duration=200", "sim.record_every=1", "disturbances.delay_steps=10000001"], "disturbances.delay_steps"),
+    (["disturbances.noise_dt=1e-300", "disturbances.torque_noise=0.01"], "disturbances.noise_dt"),
+    (["disturbances.meas_noise_dt=1e-300", "disturbances.theta_noise=0.01"], "disturbances.meas_noise_dt"),
+    (["disturbances.meas_noise_dt=1e-300", "disturbances.omega_noise=0.01"], "disturbances.meas_noise_dt"),
+    ([f"sim.seed={2**64}"], "sim.seed"),
+    ([f"sim.seed={2**63}"], "sim.seed"),
+    (["sim.duration=100", "sim.record_every=1e-5"], "sim.record_every"),
+])
+def test_what_a_run_could_not_take_is_refused_when_read(settings, key):
+    assert refusal(settings=settings).startswith(f"{key}: ")
+
+
+def test_the_limits_themselves_are_accepted():
+    paper_case(1).with_overrides([f"sim.seed={2**63 - 1}"])
+    paper_case(1).with_overrides(["sim.duration=1e4", "sim.record_every=1.0"])  # 1e9 steps
+    paper_case(1).with_overrides(["disturbances.noise_dt=1e-300"])  # no torque noise: no samples drawn
+    big = paper_case(1).with_overrides(["sim.duration=40", "sim.record_every=1e-5"])
+    assert big.record_bytes() <= scenario.MAX_RECORD_BYTES < 2 * big.record_bytes()
+
+
+def test_the_limits_are_refused_at_plan_time(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text(textwrap.dedent("""
+        [base.reference]
+        kind = "sine"
+        [grid]
+        "sim.record_every" = [1e-3, 1e300]
+        """))
+    res = CliRunner().invoke(cli, ["campaign", "plan", str(path)])
+    assert res.exit_code == 2 and len(res.output.strip().splitlines()) == 1 and "sim.record_every" in res.output
+
+
+@pytest.mark.parametrize("settings", [[], ["sim.record_every=0.0123", "sim.h=1e-4"], ["controller.neurons=12",
+                                                                                     "sim.duration=0.5"]])
+def test_record_bytes_is_what_the_loop_allocates(settings):
+    sc = paper_case(1).with_overrides(settings)
+    assert sc.record_bytes() == Prepared(sc).record().nbytes
 
 
 # ---- named disturbance components ---------------------------------------------------------------
