@@ -1,11 +1,14 @@
-"""The scenario field table: defaults and checks from one table; named
+"""The scenario field table: defaults, checks and docs/scenario.md from one table; named
 disturbance components; values that could only fail at run time are refused when the scenario
 is read."""
 
 from __future__ import annotations
 
 import dataclasses
+import json
+import math
 import textwrap
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +19,7 @@ from crtube.cli.main import cli
 from crtube.controller import Scenario, disturbances, paper_case, references, scenario, simulate
 from crtube.controller.engine import Prepared
 from crtube.controller.fields import REQUIRED, SameAs
+from crtube.controller.scenario_doc import markdown, toml_value
 from crtube.fmu import variables
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -35,6 +39,11 @@ def refusal(d: dict | None = None, settings: list[str] = ()) -> str:
 
 
 # ---- one table ----------------------------------------------------------------------------------
+
+def test_docs_scenario_md_is_the_table_written_out():
+    """Regenerate with: python -m crtube.controller.scenario_doc > docs/scenario.md"""
+    assert (ROOT / "docs" / "scenario.md").read_text() == markdown()
+
 
 def test_every_field_has_a_type_a_description_and_a_default_its_own_check_accepts():
     for f in scenario.FIELDS:
@@ -217,3 +226,11 @@ def test_a_campaign_sweeps_a_components_field():
         parse({"base": base, "grid": {"disturbances.components.respiraton.amplitude": [0.01]}})
     with pytest.raises(ValueError, match=r"disturbances\.components\.respiration\.time: unknown field for kind"):
         parse({"base": base, "grid": {"disturbances.components.respiration.time": [1.0]}})
+
+
+@given(st.recursive(st.booleans() | st.integers(-2**63, 2**63 - 1) | st.floats(allow_nan=False) | st.text(),
+                    lambda inner: st.lists(inner, max_size=4), max_leaves=10))
+def test_toml_values_read_back_as_the_same_value_and_type(v):
+    back = tomllib.loads(f"v = {toml_value(v)}")["v"]
+    assert back == v and json.dumps(back) == json.dumps(v)
+    assert math.isnan(tomllib.loads(f"v = {toml_value(math.nan)}")["v"])

@@ -1,0 +1,194 @@
+"""The scenario field table written out for people: docs/scenario.md.
+
+    python -m crtube.controller.scenario_doc > docs/scenario.md
+
+``markdown()`` is that page (a test compares it with the committed file).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+
+from . import disturbances, references
+from .fields import REQUIRED, Field, SameAs
+from .layouts import record_columns
+from .scenario import (
+    FIELDS,
+    MAX_DELAY_STEPS,
+    MAX_NOISE_SAMPLES,
+    MAX_RECORD_BYTES,
+    MAX_STEPS,
+    SECTIONS,
+)
+
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
+
+
+# ---- TOML values, as the field table shows its defaults ------------------------------------------
+
+def _string(s: str) -> str:
+    out = []
+    for ch in s:
+        if ch in '"\\':
+            out.append("\\" + ch)
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:  # TOML allows neither raw in a basic string
+            out.append(f"\\u{ord(ch):04x}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
+
+
+def _key(k: str) -> str:
+    return k if _BARE_KEY.fullmatch(k) else _string(k)
+
+
+def toml_value(v) -> str:
+    """One value in TOML, read back by tomllib as the same value and type."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        return ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
+    if isinstance(v, str):
+        return _string(v)
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        if not v:
+            return "{}"
+        return "{ " + ", ".join(f"{_key(k)} = {toml_value(x)}" for k, x in v.items()) + " }"
+    raise TypeError(f"no TOML form for {v!r}")
+
+
+# ---- docs/scenario.md ---------------------------------------------------------------------------
+
+def _default_text(f: Field) -> str:
+    d = f.default
+    if d is REQUIRED:
+        return "required"
+    if isinstance(d, SameAs):
+        return f"= `{d.name}`"
+    return f"`{toml_value(d)}`"
+
+
+def _table(fields: list[Field]) -> list[str]:
+    out = ["| field | type | unit | default | bounds | meaning |", "|---|---|---|---|---|---|"]
+    for f in fields:
+        default = _default_text(f)
+        if f.by_law:
+            default += " (" + ", ".join(f"{law}: `{toml_value(v)}`" for law, v in f.by_law.items()) + ")"
+        bounds = f.bounds_text().replace("|", "\\|")
+        out.append(f"| `{f.name}` | {f.type.name} | {f.unit or ''} | {default} | {bounds} | "
+                   f"{f.description.replace('|', chr(92) + '|')} |")
+    return out
+
+
+_INTRO = """\
+<!-- Generated from the field table in controller/scenario.py by
+     python -m crtube.controller.scenario_doc > docs/scenario.md
+     (tests/test_scenario.py checks that this file is up to date). Edit the table, not this file. -->
+
+# Scenario fields
+
+A scenario is everything one closed-loop run depends on: a TOML file of the tables below, read by
+`crtube simulate FILE`, and the `[base]` of a campaign file. `--set section.field=value` and a
+campaign's axes name fields by the same paths (`controller.Tp`,
+`disturbances.components.respiration.amplitude`). A value of the wrong type, outside its bounds
+or unknown to its table is refused before anything runs, with one line naming the field.
+
+The tables `controller`, `disturbances`, `initial` and `sim` take a default for every field left
+out. `reference`, `plant`, `mismatch` and `model` hold only what is given; what is left out
+follows the defaults below when the run starts (the model follows the plant, unless set).
+Units: `1` a pure number, none for text and counts; `1/s2` is 1/s², `N.m` newton metres."""
+
+
+_NOTES = {
+    "reference": """\
+The reference y_r(t) that both joints follow; `kind` chooses its shape and the fields it takes
+(default: `{ kind = "sine" }`, with the defaults below). Each kind takes only its own fields.""",
+    "controller": """\
+The control law and its settings ([the controller](controller.md)). A field whose default differs by
+`controller.law` shows each law's.""",
+    "plant": "The true plant: the [plant FMU](fmu.md)'s parameters, with the FMU's own bounds.",
+    "mismatch": "Factors on the plant's parameters; the controller's nominal model keeps the unscaled values.",
+    "model": """\
+The controller's nominal model: the same parameters as `plant`, by default the plant's values
+(before mismatch).""",
+    "disturbances": "What perturbs the loop, seeded, on time bases of their own (independent of `sim.h`).",
+    "initial": """\
+The plant's state at t = 0; e(0) = theta(0) - y_r(0) must lie inside the tube unless
+`controller.q0 = "auto"`.""",
+    "sim": "How the loop is run.",
+    "components": """\
+A named sine or step, each a table of its own; NAME is letters, digits, `_` and `-`. Its rows
+join those of `sines` and `steps`. Naming a component lets a campaign sweep one of its fields:
+
+```toml
+[base.disturbances.components.respiration]
+kind = "sine"
+amplitude = 0.05
+frequency = 0.25
+joints = [1, 2]
+
+[grid]
+"disturbances.components.respiration.amplitude" = [0.0, 0.01, 0.05]
+```""",
+}
+
+_RULES = """\
+## Rules between fields
+
+- `sim.h` < `controller.Tp`.
+- For the laws `proposed`, `no_rl` and `no_tube`: (gamma + `mu_max`) `sim.h` < 2, gamma the mean
+  of `gamma_a` and `gamma_c` (a stable sampled sliding surface).
+- `sim.h` ≤ `sim.record_every` ≤ `sim.duration`.
+- The plant's parameters after `mismatch`, and the model's, within the plant FMU's bounds.
+- e(0) inside the tube at t = 0, or `controller.q0 = "auto"`.
+- `disturbances.delay_steps` no longer than the run (`sim.duration` / `sim.h` steps).
+
+## Limits of one run
+
+A run that could not finish, or would exhaust the machine, is refused when its scenario is read
+rather than failing once it runs:
+
+- at most {steps:,} steps: `sim.duration` / `sim.h` × `sim.substeps` (some ten minutes at
+  0.6 µs a step);
+- a time series of at most {gib} GiB in memory: (`sim.duration` / `sim.record_every` + 1) rows
+  × the record's columns ({columns} with 5 neurons) × 8 bytes, what `Scenario.record_bytes()`
+  gives;
+- at most {noise:,} samples per noise source that is on: `sim.duration` / `disturbances.noise_dt`
+  (torque noise), `sim.duration` / `disturbances.meas_noise_dt` (measurement noise);
+- `disturbances.delay_steps` at most {delay:,};
+- `sim.seed` from 0 to 2⁶³ − 1.
+"""
+
+
+def markdown() -> str:
+    """docs/scenario.md."""
+    by_section = {s: [f for f in FIELDS if f.section == s] for s in SECTIONS}
+    out = [_INTRO, ""]
+    for s in SECTIONS:
+        out += [f"## {s}", "", _NOTES[s], ""]
+        if s == "reference":
+            kind, *rest = by_section[s]
+            out += _table([kind]) + [""]
+            for k in references.KINDS:
+                out += [f'### kind = "{k}"', ""] + _table([f for f in rest if f.kinds and k in f.kinds]) + [""]
+            continue
+        out += _table(by_section[s]) + [""]
+        if s == "disturbances":
+            kind, *rest = disturbances.COMPONENT_FIELDS
+            out += ["### disturbances.components.NAME", "", _NOTES["components"], ""] + _table([kind]) + [""]
+            for k in kind.choices or ():
+                out += [f'#### kind = "{k}"', ""] + _table([f for f in rest if f.kinds and k in f.kinds]) + [""]
+    out.append(_RULES.format(steps=MAX_STEPS, gib=MAX_RECORD_BYTES // 2**30, columns=len(record_columns(5)),
+                             noise=MAX_NOISE_SAMPLES, delay=MAX_DELAY_STEPS))
+    return "\n".join(out)
+
+
+if __name__ == "__main__":
+    print(markdown(), end="")
