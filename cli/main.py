@@ -12,6 +12,7 @@ from crtube import __version__
 from . import report_command  # noqa: F401 -- registers `campaign report`
 from .campaign_commands import campaign
 from .fmu_commands import fmu
+from .scenario_command import scenario
 from .simulate_command import simulate_cmd
 
 
@@ -24,6 +25,7 @@ def cli() -> None:
 cli.add_command(fmu)
 cli.add_command(simulate_cmd)
 cli.add_command(campaign)
+cli.add_command(scenario)
 
 
 def main() -> None:

@@ -1,31 +1,37 @@
-"""The scenario field table written out for people: docs/scenario.md.
+"""The scenario field table written out for people: docs/scenario.md, and a scenario as TOML.
 
     python -m crtube.controller.scenario_doc > docs/scenario.md
 
-``markdown()`` is that page (a test compares it with the committed file).
+``markdown()`` is that page (a test compares it with the committed file). ``to_toml`` writes a
+resolved scenario that ``Scenario.load`` reads back to the same scenario, with each field's
+unit as a comment and, for the tables that hold only what was set, the defaults commented out.
 """
 
 from __future__ import annotations
 
 import math
 import re
+from pathlib import Path
 
 from . import disturbances, references
 from .fields import REQUIRED, Field, SameAs
 from .layouts import record_columns
 from .scenario import (
+    BY_SECTION,
     FIELDS,
     MAX_DELAY_STEPS,
     MAX_NOISE_SAMPLES,
     MAX_RECORD_BYTES,
     MAX_STEPS,
     SECTIONS,
+    Scenario,
 )
 
 _BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
+_COMPONENT_FIELDS = {f.name: f for f in disturbances.COMPONENT_FIELDS}
 
 
-# ---- TOML values, as the field table shows its defaults ------------------------------------------
+# ---- TOML -------------------------------------------------------------------------------------
 
 def _string(s: str) -> str:
     out = []
@@ -64,6 +70,59 @@ def toml_value(v) -> str:
     raise TypeError(f"no TOML form for {v!r}")
 
 
+def _line(text: str, comment: str) -> str:
+    return f"{text:<30}  # {comment}" if comment else text
+
+
+def _unit(f: Field) -> str:
+    return "" if f.unit in (None, "1") else f.unit
+
+
+def _flat(lines: list[str], values: dict, fields: dict[str, Field], defaults: dict[str, tuple[object, str]]) -> None:
+    """Given values, then (commented out) the defaults of the fields left out."""
+    for name, f in fields.items():
+        if name in values:
+            lines.append(_line(f"{_key(name)} = {toml_value(values[name])}", _unit(f)))
+    for name, (value, note) in defaults.items():
+        if name not in values:
+            lines.append(_line(f"# {_key(name)} = {toml_value(value)}", ", ".join(x for x in (_unit(fields[name]), note)
+                                                                                   if x)))
+
+
+def to_toml(sc: Scenario) -> str:
+    """The scenario as a TOML file that ``Scenario.load`` reads back to it; a table reference's
+    path is written absolute, so the file may go anywhere."""
+    d = sc.to_dict()
+    lines = [f"# The scenario {sc.name!r} with every field resolved (docs/scenario.md); `crtube simulate FILE`",
+             "# runs it. Tables that hold only what was set show their defaults as comments.",
+             f"name = {toml_value(sc.name)}"]
+    ref = dict(d["reference"])
+    if ref.get("kind") == "table":
+        ref["path"] = str((Path(sc.base_dir) if sc.base_dir else Path.cwd()).joinpath(ref["path"]).resolve())
+    model_default = sc.model_parameters()
+    for section in SECTIONS:
+        fields = BY_SECTION[section]
+        lines += ["", f"[{section}]"]
+        if section == "reference":
+            full = references.resolved(ref)
+            _flat(lines, ref, fields, {k: (v, "default") for k, v in full.items() if k not in ref})
+        elif section in ("plant", "mismatch"):
+            _flat(lines, d[section], fields, {k: (f.default, "default") for k, f in fields.items()})
+        elif section == "model":
+            _flat(lines, d[section], fields, {k: (model_default[k], f"as plant.{k}") for k in fields})
+        elif section == "disturbances":
+            components = d[section]["components"]
+            _flat(lines, {k: v for k, v in d[section].items() if k != "components"}, fields, {})
+            if not components:
+                lines.append('# components: [disturbances.components.NAME] tables, kind = "sine" or "step"')
+            for name, c in components.items():
+                lines += ["", f"[disturbances.components.{_key(name)}]"]
+                _flat(lines, c, _COMPONENT_FIELDS, {})
+        else:
+            _flat(lines, d[section], fields, {})
+    return "\n".join(lines) + "\n"
+
+
 # ---- docs/scenario.md ---------------------------------------------------------------------------
 
 def _default_text(f: Field) -> str:
@@ -99,6 +158,10 @@ A scenario is everything one closed-loop run depends on: a TOML file of the tabl
 campaign's axes name fields by the same paths (`controller.Tp`,
 `disturbances.components.respiration.amplitude`). A value of the wrong type, outside its bounds
 or unknown to its table is refused before anything runs, with one line naming the field.
+
+`crtube scenario show --case paper1` (or `crtube scenario show FILE --set ...`) prints a
+scenario with every field resolved, as a file that `crtube simulate` reads back to the same
+scenario.
 
 The tables `controller`, `disturbances`, `initial` and `sim` take a default for every field left
 out. `reference`, `plant`, `mismatch` and `model` hold only what is given; what is left out

@@ -1,6 +1,6 @@
-"""The scenario field table: defaults, checks and docs/scenario.md from one table; named
-disturbance components; values that could only fail at run time are refused when the scenario
-is read."""
+"""The scenario field table: defaults, checks and docs/scenario.md from one table; `crtube scenario
+show` round trips; named disturbance components; values that could only fail at run time are
+refused when the scenario is read."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ import tomllib
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from click.testing import CliRunner
 from crtube.campaigns import parse
@@ -226,6 +227,71 @@ def test_a_campaign_sweeps_a_components_field():
         parse({"base": base, "grid": {"disturbances.components.respiraton.amplitude": [0.01]}})
     with pytest.raises(ValueError, match=r"disturbances\.components\.respiration\.time: unknown field for kind"):
         parse({"base": base, "grid": {"disturbances.components.respiration.time": [1.0]}})
+
+
+# ---- crtube scenario show -----------------------------------------------------------------------
+
+def _shown(tmp_path: Path, args: list[str], name="shown.toml") -> Path:
+    res = CliRunner().invoke(cli, ["scenario", "show", *args])
+    assert res.exit_code == 0, res.output
+    path = tmp_path / name
+    path.write_text(res.stdout)
+    return path
+
+
+@pytest.mark.parametrize("args", [
+    ["--case", "paper1"], ["--case", "paper2"], ["--case", "paper3", "--controller", "pt_smc"],
+    ["--case", "paper1", "--set", 'controller.q0="auto"', "--set", "initial.theta=[0.5, 0.1]",
+     "--set", "disturbances.u_max=2.5", "--set", "plant.m1=0.02", "--set", "mismatch.E=0.99",
+     "--set", "model.b1=0.001", "--set", f"disturbances.components.respiration={RESPIRATION_TOML}",
+     "--set", "disturbances.steps=[[1, 0.5, 0.1]]", "--set", "sim.seed=12345678901234"],
+    ["--case", "paper1", "--set", 'controller.boundary="funnel"', "--set", "controller.q0=[0.5, 0.75]"],
+    ["--case", "paper2", "--set", 'reference.kind="min_jerk"', "--set", "reference.stop=[0.4, 0.4]",
+     "--set", "reference.duration=1.0", "--set", "reference.t0=0.1"],
+])
+def test_show_prints_toml_that_reads_back_to_the_same_scenario(tmp_path, args):
+    path = _shown(tmp_path, args)
+    back = Scenario.load(path)
+    sc = paper_case(int(args[1][-1]))
+    rest = args[2:]
+    law = [rest[i + 1] for i in range(len(rest)) if rest[i] == "--controller"]
+    sets = [rest[i + 1] for i in range(len(rest)) if rest[i] == "--set"]
+    sc = sc.with_overrides([*([f'controller.law="{law[0]}"'] if law else []), *sets])
+    assert back.to_dict() == sc.to_dict()
+    assert dataclasses.replace(back, base_dir=None) == sc
+
+
+def test_a_shown_scenario_runs_as_the_case_does(tmp_path):
+    path = _shown(tmp_path, ["--case", "paper1", "--set", "sim.duration=0.05"])
+    direct = CliRunner().invoke(cli, ["simulate", "--case", "paper1", "--set", "sim.duration=0.05", "--metrics", "-"])
+    shown = CliRunner().invoke(cli, ["simulate", str(path), "--metrics", "-"])
+    assert direct.exit_code == shown.exit_code == 0, shown.output
+    a, b = json.loads(direct.stdout), json.loads(shown.stdout)
+    a.pop("wall_time"), b.pop("wall_time")
+    assert a == b
+
+
+def test_show_of_a_table_reference_writes_a_path_that_works_anywhere(tmp_path):
+    t = np.linspace(0.0, 0.05, 11)
+    pd.DataFrame({"t": t, "y_r1": 0.2 + t, "y_r2": 0.3 - t}).to_csv(tmp_path / "ref.csv", index=False)
+    (tmp_path / "s.toml").write_text('name = "a \\"quoted\\" name é"\nreference = { kind = "table", path = "ref.csv" }\n'
+                                     "[sim]\nduration = 0.02\n")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    back = Scenario.load(_shown(elsewhere, [str(tmp_path / "s.toml")]))
+    original = Scenario.load(tmp_path / "s.toml")
+    assert Path(back.reference["path"]) == (tmp_path / "ref.csv").resolve()
+    assert back.name == original.name == 'a "quoted" name é'
+    assert {**back.to_dict(), "reference": None} == {**original.to_dict(), "reference": None}
+    assert np.array_equal(references.build(back.reference).coeffs,
+                          references.build(original.reference, original.base_dir).coeffs)
+
+
+def test_show_refuses_bad_input_in_one_line():
+    res = CliRunner().invoke(cli, ["scenario", "show", "--case", "paper1", "--set", "sim.seed=-1"])
+    assert res.exit_code == 2 and res.output.strip() == "crtube: error: sim.seed: -1 must be >= 0"
+    res = CliRunner().invoke(cli, ["scenario", "show"])
+    assert res.exit_code == 2 and "give either a scenario file or --case" in res.output
 
 
 @given(st.recursive(st.booleans() | st.integers(-2**63, 2**63 - 1) | st.floats(allow_nan=False) | st.text(),
