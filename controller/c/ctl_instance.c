@@ -130,10 +130,23 @@ static int load_start_values(Controller *ctl, const char *folder, char *why, siz
     return bad;
 }
 
+/* The next blank-separated word of *text, NUL-terminated in place (NULL at the end); unlike
+ * strtok it keeps no state of its own, so instances may be made in several threads at once. */
+static char *next_word(char **text) {
+    char *p = *text;
+    while (*p == ' ' || *p == '\t' || *p == '\n' || *p == '\r') p++;
+    if (!*p) return NULL;
+    char *word = p;
+    while (*p && *p != ' ' && *p != '\t' && *p != '\n' && *p != '\r') p++;
+    if (*p) *p++ = '\0';
+    *text = p;
+    return word;
+}
+
 /* resources/reference_table.txt (optional): "breaks N", then N rows of a break and, but for the
  * last, the piece's 8 coefficients in the order of CtlTable.coeffs. */
 static int load_table(Controller *ctl, const char *folder, char *why, size_t n) {
-    char path[4200], line[1024];
+    char path[4200], line[1024] = "";
     FILE *f = open_resource(folder, CTL_TABLE_FILE, path, sizeof path);
     if (!f) return errno == ENOENT ? 0 : (snprintf(why, n, "cannot read %s: %s", path, strerror(errno)), 1);
     long nb = 0;
@@ -158,8 +171,9 @@ static int load_table(Controller *ctl, const char *folder, char *why, size_t n) 
     for (long j = 0; j < nb && !bad; j++) {
         row++;
         int want = j < nb - 1 ? 9 : 1, got = 0;
-        char *tok = fgets(line, sizeof line, f) ? strtok(line, " \t\n") : NULL;
-        for (; tok && got < want; tok = strtok(NULL, " \t\n"), got++) {
+        char *rest = fgets(line, sizeof line, f) ? line : (line[0] = '\0', line);
+        char *tok = next_word(&rest);
+        for (; tok && got < want; tok = next_word(&rest), got++) {
             double x;
             if (!parse_bits(tok, &x) || !isfinite(x)) break;
             if (got == 0) breaks[j] = x; else coeffs[8 * j + got - 1] = x;
