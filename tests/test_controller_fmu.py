@@ -174,6 +174,14 @@ def test_binary_depends_on_libc_and_libm_only(fmus, tmp_path):
         out = subprocess.run([readelf, "-d", str(lib)], capture_output=True, text=True, check=True).stdout
         needed = set(re.findall(r"\(NEEDED\)\s+Shared library: \[([^\]]+)\]", out))
         assert needed <= {"libc.so.6", "libm.so.6"}, needed
+        nm = shutil.which("nm")
+        if nm:  # the FMI functions of its version, and nothing else
+            import fmpy
+            header = (Path(fmpy.__file__).parent / "c-code" / f"fmi{v}Functions.h").read_text()
+            names = set(re.findall(rf"#define (fmi{v}\w+)\s+fmi{v}FullName", header))
+            symbols = subprocess.run([nm, "-D", "--defined-only", str(lib)], capture_output=True, text=True,
+                                     check=True).stdout
+            assert {line.split()[-1] for line in symbols.splitlines() if " T " in line} == names
 
 
 # ---- the C law against the Python law, step by step --------------------------------------------------
