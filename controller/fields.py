@@ -92,10 +92,17 @@ def _is_number(v) -> bool:
 
 
 def _bounds(path: str, v, f: Field) -> None:
-    for op, bound, ok in ((">", f.gt, lambda a, b: a > b), (">=", f.ge, lambda a, b: a >= b),
-                          ("<", f.lt, lambda a, b: a < b), ("<=", f.le, lambda a, b: a <= b)):
-        if bound is not None and not ok(v, bound):
-            raise ValueError(f"{path}: {v!r} must be {op} {_show(bound)}")
+    op = None
+    if f.gt is not None and not v > f.gt:
+        op, bound = ">", f.gt
+    elif f.ge is not None and not v >= f.ge:
+        op, bound = ">=", f.ge
+    elif f.lt is not None and not v < f.lt:
+        op, bound = "<", f.lt
+    elif f.le is not None and not v <= f.le:
+        op, bound = "<=", f.le
+    if op is not None:
+        raise ValueError(f"{path}: {v!r} must be {op} {_show(bound)}")
     if f.problem is not None:
         problem = f.problem(v)
         if problem:

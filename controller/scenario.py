@@ -174,7 +174,7 @@ def defaults_for(section: str, law: str | None = None) -> dict[str, Any]:
         if isinstance(d, SameAs) and "." in d.name:
             other, key = d.name.split(".")
             d = BY_SECTION[other][key].default_for(law)
-        out[name] = copy.deepcopy(d)
+        out[name] = copy.deepcopy(d) if isinstance(d, list | dict) else d
     return out
 
 
