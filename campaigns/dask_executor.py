@@ -31,12 +31,14 @@ import asyncio
 import collections
 import concurrent.futures
 import contextlib
+import functools
 import hashlib
 import logging
 import os
 import pickle
 import socket
 import time
+from pathlib import Path
 
 from crtube.controller.status import Status
 
@@ -153,11 +155,21 @@ def _remote():
             found = await asyncio.get_running_loop().run_in_executor(None, build)
             worker.log_event(self.topic, {"worker": worker.address, **found})
 
-    def run(payload: bytes, expected: dict, topic: str, run_id: str) -> dict:
+    def run(payload: bytes, expected: dict, topic: str, run_id: str, table) -> dict:
         worker = get_worker()
         found = build()
         if found != expected:
             return {"worker": worker.address, "refused": found}
+        if table is not None:  # the run reads its reference table here, at the path the coordinator read
+            import hashlib
+            path, digest = table
+            try:
+                with open(path, "rb") as f:
+                    same = hashlib.sha256(f.read()).hexdigest() == digest
+            except OSError as exc:
+                return {"worker": worker.address, "table": f"cannot read the reference table {path} ({exc.strerror})"}
+            if not same:
+                return {"worker": worker.address, "table": f"its reference table {path} is not the coordinator's"}
         worker.log_event(topic, {"worker": worker.address, "started": run_id})
         try:
             import pickle
@@ -317,6 +329,9 @@ def _outcome(res: dict, t: T.Task, want: dict) -> dict:
     worker = res["worker"]
     if "refused" in res:
         raise RuntimeError(_mismatch(worker, res["refused"], want))
+    if "table" in res:
+        raise RuntimeError(f"crtube: Dask worker {worker}: {res['table']}; every worker needs the campaign's files "
+                           "at the same path as the coordinator (a shared folder, and an absolute path to the file)")
     if "crashed" in res:
         raise RuntimeError(f"crtube: Dask worker {worker}: could not run run {t.index} ({res['crashed']})")
     out = res["outcome"]
@@ -324,6 +339,22 @@ def _outcome(res: dict, t: T.Task, want: dict) -> dict:
         raise RuntimeError(_mismatch(worker, {"crtube": want["crtube"], "fmu_checksum": out["fmu_checksum"],
                                               "code_checksum": out["code_checksum"]}, want))
     return out
+
+
+def _table(scenario) -> tuple[str, str] | None:
+    """(path, SHA-256) of a table reference, the path as the run will open it: a worker is refused
+    if it reads another file there, or none (the run would fail, or differ, under the same id)."""
+    ref = scenario.reference
+    if ref.get("kind") != "table":
+        return None
+    path = Path(ref["path"]) if scenario.base_dir is None else Path(scenario.base_dir) / ref["path"]
+    return str(path), _sha256(str(path))
+
+
+@functools.lru_cache(maxsize=64)
+def _sha256(path: str) -> str:
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()
 
 
 def _deaths(exc: BaseException) -> int:
@@ -395,7 +426,7 @@ def _run(client, as_completed, tasks: list[T.Task], address: str, want: dict, pa
     def submit(t: T.Task, attempt: int):
         payload = pickle.dumps(t)  # the key names the run and what is asked of it (record, timeout)
         key = f"crtube-{t.run_id}-{hashlib.sha256(payload).hexdigest()[:8]}" + (f"-{attempt}" if attempt else "")
-        return client.submit(remote, payload, want, TOPIC, t.run_id, key=key, pure=False)
+        return client.submit(remote, payload, want, TOPIC, t.run_id, _table(t.scenario), key=key, pure=False)
     try:
         client.subscribe_topic("all", watch.on_all)
         client.subscribe_topic(TOPIC, watch.on_report)

@@ -291,6 +291,27 @@ def test_a_worker_of_another_build_joining_late_is_refused_by_address(tmp_path, 
     assert not (out / "runs.parquet").exists() or len(runs(out)) == 0
 
 
+def test_a_worker_that_reads_another_reference_table_or_none_is_refused(tmp_path, cluster):
+    here = tmp_path / "here"  # the coordinator's folder; the workers run in tmp_path
+    here.mkdir()
+    (here / "ref.csv").write_text("t,y_r1,y_r2\n" + "".join(f"{t},{0.2 + 0.1 * t},{0.3 - 0.1 * t}\n"
+                                                         for t in (0.0, 0.25, 0.5, 0.75, 1.0)))
+    (here / "c.toml").write_text('[base]\nreference = { kind = "table", path = "ref.csv" }\n[base.sim]\n'
+                                 'duration = 0.3\n[grid]\n"sim.seed" = [0, 1]\n')
+    address, _ = cluster.scheduler()
+    cluster.worker(address)
+    out = tmp_path / "out"
+    args = ("campaign", "run", "c.toml", "--out", str(out), "--executor", "dask", "--scheduler", address)
+    r = subprocess.run([CRTUBE, *args], check=False, capture_output=True, text=True, timeout=90, cwd=here)
+    assert r.returncode == 1, r.stderr
+    one_line(r.stderr, r"crtube: Dask worker tcp://127\.0\.0\.1:\d+: cannot read the reference table ref\.csv "
+                       r"\(No such file or directory\); every worker needs the campaign's files at the same path .*")
+    assert not (out / "runs.parquet").exists() or len(runs(out)) == 0  # no run failed for want of its file
+    again = crtube(*args[:2], str(here / "c.toml"), *args[3:])  # an absolute path: the workers find it
+    assert again.returncode == 0, again.stderr
+    assert len(runs(out)) == 2
+
+
 def test_no_worker_at_all_is_one_line_after_the_wait(tmp_path, cluster):
     address, _ = cluster.scheduler()
     started = time.monotonic()
