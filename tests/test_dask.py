@@ -25,7 +25,8 @@ pytest.importorskip("distributed")
 pytestmark = pytest.mark.campaign
 
 CRTUBE = str(Path(sys.executable).parent / "crtube")  # the installed command, as a user runs it
-DASK = [str(Path(sys.executable).parent / "dask")]   # `dask scheduler`, `dask worker` of this Python
+_DASK = Path(sys.executable).parent / "dask"
+DASK = [str(_DASK)] if _DASK.exists() else [sys.executable, "-m", "dask"]  # `dask scheduler`, `dask worker`
 
 CAMPAIGN = textwrap.dedent("""
     [campaign]
