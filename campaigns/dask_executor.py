@@ -194,8 +194,9 @@ def _mismatch(address: str, found: dict, want: dict) -> str:
     if "error" in found:
         return (f"crtube: Dask worker {address}: cannot import crtube ({found['error']}); install the "
                 "coordinator's build of crtube there (docs/dask.md)")
-    parts = [f"{name} {found.get(key)!s:.12} (here {want[key]:.12})"
-             for key, name in (("crtube", "crtube"), ("fmu_checksum", "FMU checksum"), ("code_checksum", "code checksum"))
+    parts = [f"{name} {str(found.get(key))[:width]} (here {want[key][:width]})"
+             for key, name, width in (("crtube", "crtube", None), ("fmu_checksum", "FMU checksum", 12),
+                                      ("code_checksum", "code checksum", 12))
              if found.get(key) != want[key]]
     return (f"crtube: Dask worker {address}: runs another build of crtube: {', '.join(parts)}; install the "
             "coordinator's build on every worker (docs/dask.md)")
@@ -317,7 +318,7 @@ def _settle(fut, t: T.Task, lost):
             err = fut.exception()
             if type(err).__name__ == "KilledWorker":
                 return err
-            raise RuntimeError(f"crtube: a Dask worker could not run run {t.index} "
+            raise RuntimeError(f"crtube: a Dask worker failed to run run {t.index} "
                                f"({type(err).__name__}: {' '.join(str(err).split())[:300]})")
         return fut.result()
     except (asyncio.CancelledError, concurrent.futures.CancelledError, OSError):
@@ -333,7 +334,7 @@ def _outcome(res: dict, t: T.Task, want: dict) -> dict:
         raise RuntimeError(f"crtube: Dask worker {worker}: {res['table']}; every worker needs the campaign's files "
                            "at the same path as the coordinator (a shared folder, and an absolute path to the file)")
     if "crashed" in res:
-        raise RuntimeError(f"crtube: Dask worker {worker}: could not run run {t.index} ({res['crashed']})")
+        raise RuntimeError(f"crtube: Dask worker {worker}: failed to run run {t.index} ({res['crashed']})")
     out = res["outcome"]
     if (out["fmu_checksum"], out["code_checksum"]) != (want["fmu_checksum"], want["code_checksum"]):
         raise RuntimeError(_mismatch(worker, {"crtube": want["crtube"], "fmu_checksum": out["fmu_checksum"],
@@ -393,7 +394,7 @@ def run_dask(tasks, *, scheduler: str | None = None, workers: int | None = None,
             if scheduler is None:
                 import dask
                 with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):  # no run queued on a worker
-                    cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
+                    cluster = LocalCluster(n_workers=min(workers or os.cpu_count() or 1, len(tasks)), threads_per_worker=1,
                                            processes=True, dashboard_address=None)
                 address = cluster.scheduler_address
             else:
