@@ -182,7 +182,7 @@ def run(campaign: spec.Campaign, out: str | Path, *, workers: int | None = None,
         by_id = dict(zip(ids, campaign.runs, strict=True))
         for rid, r in by_id.items():
             if r.refused is not None and rid not in done:
-                refused = {"status": Status.refused, "message": r.refused, "metrics": {}, "wall_time": None,
+                refused: dict = {"status": Status.refused, "message": r.refused, "metrics": {}, "wall_time": None,
                            "pid": None}
                 store.record(_row(r, rid, refused, campaign), None)
                 done[rid] = {"status": Status.refused}

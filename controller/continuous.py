@@ -20,7 +20,7 @@ from scipy.integrate import solve_ivp
 
 from . import engine, law, plant, references
 from .jit import hot
-from .layouts import Memory, Monitor
+from .layouts import Law, Memory, Monitor, Param
 from .result import Result
 from .scenario import Scenario
 from .status import DIVERGENCE_LIMIT, Stop, classify
@@ -34,9 +34,8 @@ def _law_at(t, y, cp, mp, ref, dist, mem, ws):
     references.evaluate_at(ref, t, ws.yr, ws.dyr, ws.ddyr)
     for j in range(4):
         ws.meas[j] = y[j]
-    u1, u2 = law.control(cp, mp, 0.0, t, ws.meas[:2], ws.meas[2:], ws.yr, ws.dyr, ws.ddyr, mem, ws.phi, ws.rates,
-                         ws.mon, False)
-    ws.u[0], ws.u[1] = min(max(u1, -dist.u_max), dist.u_max), min(max(u2, -dist.u_max), dist.u_max)
+    ws.u[0], ws.u[1] = law.control(cp, mp, 0.0, t, ws.meas[:2], ws.meas[2:], ws.yr, ws.dyr, ws.ddyr, mem, ws.phi,
+                                   ws.rates, ws.mon, False, dist.u_max)
     engine.disturbance(t, dist, ws.d)
 
 
@@ -51,6 +50,9 @@ def rhs(fns, comp, t, y, dy, cp, mp, ref, dist, vr_in, mem, ws):
     law.weight_rates(cp, ws.mon[Monitor.s1], ws.mon[Monitor.s2], ws.mon[Monitor.mu], ws.phi, mem, ws.rates)
     for j in range(Memory.WEIGHTS):
         dy[4 + j] = 0.0
+    if int(cp[Param.law]) == Law.robust:
+        dy[4 + Memory.obs1], dy[4 + Memory.obs2] = law.observer_rates(cp, mp, ws.meas[:2], ws.meas[2:], ws.u[0],
+                                                                      ws.u[1], mem)
     for j in range(ws.rates.shape[0]):
         dy[4 + Memory.WEIGHTS + j] = ws.rates[j]
     return st
@@ -116,6 +118,8 @@ def integrate(prep: engine.Prepared, *, method: str = "LSODA", rtol: float = 1e-
     T = prep.n_steps * prep.h
     grid = np.arange(prep.n_steps // prep.rec_every + 1) * prep.rec_every * prep.h
     edges = [0.0, *breakpoints(prep), T]
+    if int(prep.cp[Param.law]) == Law.robust:  # the observer starts at d_hat = 0: xi(0) = -L omega(0)
+        mem[Memory.obs1], mem[Memory.obs2] = -prep.cp[Param.L_obs] * prep.x0[2:]
     y = np.concatenate([prep.x0, mem])
     times, states, nfev = [], [], 0
     stop, t_stop, detail = Stop.completed, T, ""

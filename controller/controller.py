@@ -22,6 +22,7 @@ class Controller:
         self.cp = scenario.controller_vector()
         self.mp = scenario.model_vector()
         self.neurons = int(scenario.controller["neurons"])
+        self.u_max = float(scenario.disturbances["u_max"])  # the actuators' limit: the law saturates
         self._ws = engine.scratch(self.neurons)
         self.reset()
 
@@ -33,12 +34,13 @@ class Controller:
         self.memory = np.zeros(memory_size(self.neurons))
 
     def step(self, t: float, theta, omega, yr, dyr, ddyr, h: float, learn: bool = True) -> tuple[float, float]:
-        """Torques (u1, u2) for the measured state at time t; with ``learn`` the memory (the
-        weights) takes one step of length h. ``monitor()`` then holds e, the bounds, eps, z, s and mu."""
+        """Torques (u1, u2) for the measured state at time t, saturated at the actuators' limit;
+        with ``learn`` the memory (weights, observer) takes one step of length h. ``monitor()``
+        then holds e, the bounds, eps, z, s and mu."""
         ws = self._ws
         return law.control(self.cp, self.mp, float(h), float(t), np.asarray(theta, dtype=float),
                            np.asarray(omega, dtype=float), np.asarray(yr, dtype=float), np.asarray(dyr, dtype=float),
-                           np.asarray(ddyr, dtype=float), self.memory, ws.phi, ws.rates, ws.mon, learn)
+                           np.asarray(ddyr, dtype=float), self.memory, ws.phi, ws.rates, ws.mon, learn, self.u_max)
 
     def monitor(self) -> dict[str, float]:
         return dict(zip(law.MONITOR, self._ws.mon.tolist(), strict=True))

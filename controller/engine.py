@@ -139,12 +139,11 @@ def controller_side(k, h, x, cp, mp, ref, dist, mem, ws, judge):
     for i in range(2):
         th[i] = hist[old, i] + _interp(dist.theta, dist.meas_dt, t, i)
         om[i] = hist[old, 2 + i] + _interp(dist.omega, dist.meas_dt, t, i)
-    u1, u2 = law.control(cp, mp, h, t, th, om, ws.yr, ws.dyr, ws.ddyr, mem, ws.phi, ws.rates, ws.mon, True)
+    u1, u2 = law.control(cp, mp, h, t, th, om, ws.yr, ws.dyr, ws.ddyr, mem, ws.phi, ws.rates, ws.mon, True,
+                         dist.u_max)
     if not (math.isfinite(u1) and math.isfinite(u2)):
         return Stop.torque_not_finite
-    u_max = dist.u_max
-    ws.u[0] = min(max(u1, -u_max), u_max)
-    ws.u[1] = min(max(u2, -u_max), u_max)
+    ws.u[0], ws.u[1] = u1, u2
     disturbance(t, dist, ws.d)
     # metrics judge the true state against the tube, every step (mon holds the measured errors)
     metrics.accumulate(judge.acc, cp, t, h, x, ws.yr, ws.u, ws.mon, judge.band, judge.e0, judge.t_ss)

@@ -121,8 +121,38 @@ def _smc_reaching(cp, sv):
     return -(1.0 / (p * T)) * math.exp(a ** p) * a ** (1.0 - p) * math.tanh(sv / phi) - k * sv
 
 
+SLIDING_LAYER = 1e-6  # [s]: the continuous path's stand-in for Sgn(0) (see implicit_feedback)
+
+
 @hot
-def _joint(cp, i, t, law, e, de, mu, dmu, f, ddyr, mon):
+def implicit_feedback(sv, r, z, dz, mu, dmu, gamma, k_ph, h):
+    """The robust law's sliding feedback phi(s) = Sgn(s) max((mu + gamma)|s|, K), K = r k_ph: the
+    paper's linear feedback far from s = 0 and a set-valued one of physical size k_ph near it.
+
+    Sampled (h > 0): the s-loop ds/dt = -phi(s) stepped by backward Euler over the hold
+    (Acary & Brogliato 2010) from the hold-aware prediction s0, so the set-valued part never
+    chatters: within h K of 0, s is taken to 0 exactly. Continuous (h = 0): phi itself, Sgn(0)
+    resolved by a boundary layer |s| < K SLIDING_LAYER (a gain of 1/SLIDING_LAYER there), which a
+    stiff integrator follows to the sliding motion."""
+    g = mu + gamma
+    K = r * k_ph
+    if h == 0.0:
+        a = abs(sv)
+        return (1.0 if sv >= 0.0 else -1.0) * max(g * a, min(a / SLIDING_LAYER, K))
+    hp = h * (1.0 + 0.5 * mu * h)  # the hold-aware prediction horizon
+    s0 = sv - 0.5 * mu * h * h * (dmu * z + mu * dz)
+    a0 = abs(s0)
+    if a0 <= hp * K:
+        return s0 / hp
+    # the step's end s1 solves s1 + hp phi(s1) = s0, in the regime phi's size says
+    a1 = a0 / (1.0 + hp * g)
+    if g * a1 < K:
+        a1 = a0 - hp * K
+    return (a0 - a1) / hp * (1.0 if s0 > 0.0 else -1.0)
+
+
+@hot
+def _joint(cp, i, t, law, e, de, mu, dmu, f, ddyr, mon, h):
     """Boundary, transformation and sliding variable of joint i: returns (s, r, v/r), where v/r
     is the model-based part of the law without the RL term."""
     b_lo, b_hi, db_lo, ddb_lo, w, dw, ddw = bounds(cp, i, t)
@@ -148,7 +178,11 @@ def _joint(cp, i, t, law, e, de, mu, dmu, f, ddyr, mon):
     sv = dz + mu * z
     mon[Monitor.s1 + i] = sv
     gamma = 0.5 * (cp[Param.gamma_a] + cp[Param.gamma_c])
-    v = (mu + gamma) * sv + r * (f - ddyr) + dr * de + dom + dmu * z + mu * dz
+    if law == Law.robust:
+        fb = implicit_feedback(sv, r, z, dz, mu, dmu, gamma, cp[Param.k_ph], h)
+    else:
+        fb = (mu + gamma) * sv
+    v = fb + r * (f - ddyr) + dr * de + dom + dmu * z + mu * dz
     return sv, r, -v / r
 
 
@@ -168,20 +202,69 @@ def weight_rates(cp, s1, s2, mu, phi, mem, rates):
 
 
 @hot
-def control(cp, mp, h, t, th, om, yr, dyr, ddyr, mem, phi, rates, mon, learn):
-    """One control step: returns (u1, u2) and fills ``mon`` and ``phi``; with ``learn`` the
-    law's memory (actor and critic weights) takes one forward-Euler step of length h (a
-    digital controller's update; ``rates`` is scratch for the weights' rates).
+def predicted_acceleration(mp, th1, th2, om1, om2, u1, u2):
+    """The nominal model's acceleration M^-1 (u - n) at a state under the torque u."""
+    f1, f2, M11, M12, M22 = nominal.drift(mp, th1, th2, om1, om2)
+    det = M11 * M22 - M12 * M12
+    return f1 + (M22 * u1 - M12 * u2) / det, f2 + (M11 * u2 - M12 * u1) / det
+
+
+@hot
+def _observe(cp, mp, h, th, om, mem):
+    """The sampled disturbance observer (Chen et al. 2000 class): the one-step difference of the
+    measured omega less the nominal acceleration under the torque held over that step, through
+    a first-order filter of bandwidth L. Returns d_hat (an acceleration, per joint)."""
+    if mem[Memory.primed] > 0.0:
+        beta = 1.0 - math.exp(-cp[Param.L_obs] * h)
+        a1, a2 = predicted_acceleration(mp, mem[Memory.theta_prev1], mem[Memory.theta_prev2],
+                                        mem[Memory.omega_prev1], mem[Memory.omega_prev2],
+                                        mem[Memory.u_prev1], mem[Memory.u_prev2])
+        mem[Memory.obs1] += beta * ((om[0] - mem[Memory.omega_prev1]) / h - a1 - mem[Memory.obs1])
+        mem[Memory.obs2] += beta * ((om[1] - mem[Memory.omega_prev2]) / h - a2 - mem[Memory.obs2])
+    mem[Memory.theta_prev1], mem[Memory.theta_prev2] = th[0], th[1]
+    mem[Memory.omega_prev1], mem[Memory.omega_prev2] = om[0], om[1]
+    mem[Memory.primed] = 1.0
+    return mem[Memory.obs1], mem[Memory.obs2]
+
+
+@hot
+def observer_rates(cp, mp, th, om, u1, u2, mem):
+    """Continuous form of the observer: d_hat = xi + L omega, dxi/dt = -L xi - L (L omega + a_pred)."""
+    L = cp[Param.L_obs]
+    a1, a2 = predicted_acceleration(mp, th[0], th[1], om[0], om[1], u1, u2)
+    return (-L * mem[Memory.obs1] - L * (L * om[0] + a1), -L * mem[Memory.obs2] - L * (L * om[1] + a2))
+
+
+@hot
+def control(cp, mp, h, t, th, om, yr, dyr, ddyr, mem, phi, rates, mon, learn, u_max):
+    """One control step: returns the applied torques (u1, u2), saturated at ``u_max``, or a
+    non-finite pair that must not reach the plant; fills ``mon`` and ``phi``. With ``learn``
+    (a sampled step of length h) the law's memory takes its step: the actor and critic weights
+    one forward-Euler step (``rates`` is scratch for their rates), the robust law's observer
+    one sample. With ``learn`` false the memory is read, never written: h = 0 is the continuous
+    path (the robust law's observer in its xi form, the sliding step in its limit), h > 0 a look
+    at the sampled law.
 
     Every law computes a desired acceleration-like vector a and applies u = M(theta) a with the
     nominal M; for the paper's law a = -diag(1/r) v (docs/controller.md)."""
     f1, f2, M11, M12, M22 = nominal.drift(mp, th[0], th[1], om[0], om[1])
     law = int(cp[Param.law])
+    if law == Law.robust:
+        # the observer's estimate joins the nominal drift: f_e = f + d_hat
+        if learn:
+            d1, d2 = _observe(cp, mp, h, th, om, mem)
+        elif h == 0.0:  # the continuous form: obs holds xi
+            L = cp[Param.L_obs]
+            d1, d2 = mem[Memory.obs1] + L * om[0], mem[Memory.obs2] + L * om[1]
+        else:
+            d1, d2 = mem[Memory.obs1], mem[Memory.obs2]
+        f1 += d1
+        f2 += d2
     mu, dmu = gain(cp, t)
     mon[Monitor.mu] = mu
-    s1, r1, a1 = _joint(cp, 0, t, law, th[0] - yr[0], om[0] - dyr[0], mu, dmu, f1, ddyr[0], mon)
-    s2, r2, a2 = _joint(cp, 1, t, law, th[1] - yr[1], om[1] - dyr[1], mu, dmu, f2, ddyr[1], mon)
-    if law == Law.proposed or law == Law.const_mu or law == Law.no_tube:
+    s1, r1, a1 = _joint(cp, 0, t, law, th[0] - yr[0], om[0] - dyr[0], mu, dmu, f1, ddyr[0], mon, h)
+    s2, r2, a2 = _joint(cp, 1, t, law, th[1] - yr[1], om[1] - dyr[1], mu, dmu, f2, ddyr[1], mon, h)
+    if law == Law.proposed or law == Law.const_mu or law == Law.no_tube or law == Law.robust:
         n = int(cp[Param.neurons])
         rbf(cp, s1, s2, phi)
         w = Memory.WEIGHTS
@@ -196,4 +279,10 @@ def control(cp, mp, h, t, th, om, yr, dyr, ddyr, mem, phi, rates, mon, learn):
             weight_rates(cp, s1, s2, mu, phi, mem, rates)
             for j in range(4 * n):
                 mem[w + j] += h * rates[j]
-    return M11 * a1 + M12 * a2, M12 * a1 + M22 * a2
+    u1, u2 = M11 * a1 + M12 * a2, M12 * a1 + M22 * a2
+    if not (math.isfinite(u1) and math.isfinite(u2)):
+        return u1, u2
+    u1, u2 = min(max(u1, -u_max), u_max), min(max(u2, -u_max), u_max)
+    if law == Law.robust and learn:
+        mem[Memory.u_prev1], mem[Memory.u_prev2] = u1, u2
+    return u1, u2

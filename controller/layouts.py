@@ -18,6 +18,7 @@ class Law(IntEnum):
     no_tube = 3
     computed_torque_pd = 4
     pt_smc = 5
+    robust = 6  # the paper's structure with a disturbance observer and an implicit sliding step
 
 
 class Boundary(IntEnum):
@@ -60,6 +61,8 @@ class Param(IntEnum):
     smc_p = 29
     smc_k = 30
     smc_phi = 31
+    L_obs = 32     # robust: disturbance-observer bandwidth [rad/s]
+    k_ph = 33      # robust: set-valued part of the sliding step, in physical acceleration [rad/s^2]
 
 
 class Monitor(IntEnum):
@@ -85,9 +88,19 @@ class Memory(IntEnum):
     """What a law keeps from one step to the next, as one flat vector.
 
     Fixed fields come before ``WEIGHTS``; from there the actor weights W_a (neurons x 2, row
-    k = neuron, column = joint) and then the critic weights W_c. A law that remembers more (an
-    observer's estimate) adds fields here and moves ``WEIGHTS``; no signature changes."""
-    WEIGHTS = 0
+    k = neuron, column = joint) and then the critic weights W_c. The robust law's observer keeps
+    its estimate and the previous sample (measured state and applied torque); the continuous
+    path integrates ``obs`` as the observer's state xi (d_hat = xi + L omega)."""
+    obs1 = 0
+    obs2 = 1
+    theta_prev1 = 2
+    theta_prev2 = 3
+    omega_prev1 = 4
+    omega_prev2 = 5
+    u_prev1 = 6
+    u_prev2 = 7
+    primed = 8     # 1 once a previous sample is stored
+    WEIGHTS = 9
 
 
 def memory_size(neurons: int) -> int:

@@ -95,7 +95,8 @@ FIELDS: tuple[Field, ...] = (
           choices=tuple(law.BOUNDARIES)),
     Field(C, "Tp", NUMBER, "s", 0.25, "prescribed time: mu = sigma/(Tp - t) before it, delta after", gt=0),
     Field(C, "sigma", NUMBER, "1", 1.0, "numerator of the prescribed-time gain mu", gt=0),
-    Field(C, "delta", NUMBER, "1/s", 1.0, "the gain mu after Tp", gt=0),
+    Field(C, "delta", NUMBER, "1/s", 1.0, "the gain mu after Tp (robust: mu_max, so mu is continuous at its cap)",
+          gt=0, by_law={"robust": 1000.0}),
     Field(C, "mu_max", NUMBER, "1/s", 1e3, "cap of mu before Tp", gt=0),
     Field(C, "mu_const", NUMBER, "1/s", 4.0, "the constant mu of const_mu", gt=0),
     Field(C, "gamma_a", NUMBER, "1/s", 1000.0, "gain on s, (mu + gamma) s, gamma the mean of gamma_a and gamma_c",
@@ -125,6 +126,9 @@ FIELDS: tuple[Field, ...] = (
     Field(C, "smc_p", NUMBER, "1", 0.5, "pt_smc: exponent of the reaching law", gt=0),
     Field(C, "smc_k", NUMBER, "1/s", 5.0, "pt_smc: linear term -smc_k s of the reaching law", ge=0),
     Field(C, "smc_phi", NUMBER, "rad/s", 0.01, "pt_smc: boundary layer, tanh(s/smc_phi) for sign(s)", gt=0),
+    Field(C, "L_obs", NUMBER, "rad/s", 2000.0, "robust: bandwidth L of the disturbance observer", gt=0),
+    Field(C, "k_ph", NUMBER, "rad/s2", 2000.0, "robust: set-valued part of the implicit sliding step, as an "
+          "acceleration", ge=0),
     *(_plant_field("plant", v) for v in variables.PLANT_PARAMETERS),
     *(Field("mismatch", k, NUMBER, "1", 1.0, "factor on plant." + " and plant.".join(names), gt=0)
       for k, names in MISMATCH_SCALES.items()),
@@ -307,10 +311,14 @@ class Scenario:
         h = sim["h"]
         if not h < c["Tp"]:
             raise ValueError(f"sim.h: {h!r} must be smaller than controller.Tp = {c['Tp']!r}")
-        if c["law"] in ("proposed", "no_rl", "no_tube") and not (c["gamma_a"] + c["gamma_c"]) / 2 + c["mu_max"] < 2 / h:
-            g = (c["gamma_a"] + c["gamma_c"]) / 2
-            raise ValueError(f"sim.h: (gamma + mu_max)*h = {(g + c['mu_max']) * h:.3g} must be < 2 for a stable "
-                             "sampled sliding surface; reduce h or mu_max")
+        explicit_mu = {"proposed": "mu_max", "no_rl": "mu_max", "no_tube": "mu_max", "const_mu": "mu_const"}
+        if c["law"] in explicit_mu:
+            # the explicit sampled s-loop s' = (1 - h (2 mu + gamma)) s is stable only for h (2 mu + gamma) < 2
+            g, mu_name = (c["gamma_a"] + c["gamma_c"]) / 2, explicit_mu[c["law"]]
+            if not h * (2 * c[mu_name] + g) < 2:
+                raise ValueError(f"sim.h: h*(2 {mu_name} + gamma) = {h * (2 * c[mu_name] + g):.3g} must be < 2 for a "
+                                 f"stable sampled sliding surface of the {c['law']} law (h < "
+                                 f"{2 / (2 * c[mu_name] + g):.3g} s); reduce h or {mu_name}, or use the robust law")
         if sim["record_every"] < h:
             raise ValueError(f"sim.record_every: {sim['record_every']!r} is shorter than sim.h = {h!r}")
         if sim["record_every"] > sim["duration"]:
@@ -325,6 +333,21 @@ class Scenario:
         self._check_cost()
         ref = references.build(self.reference, self.base_dir)
         self._check_inside_tube(ref)
+
+    def warnings(self) -> list[str]:
+        """One line for each setting that runs but is known to serve badly (docs/robustness.md)."""
+        c, d, out = self.controller, self.disturbances, []
+        disturbed = (any(v != 1.0 for v in self.mismatch.values()) or d["sines"] or d["steps"]
+                     or d["torque_noise"] > 0 or d.get("components"))
+        if c["law"] == "proposed" and c["delta"] <= 1.0 and disturbed:
+            out.append(f"controller.delta = {c['delta']:g}: the paper's law leaves the tube under almost any "
+                       "disturbance or model error at this gain; the robust law holds it (docs/robustness.md)")
+        if c["law"] == "robust":
+            limit = 1e-3 if c["delta"] > 100 else 3e-3
+            if self.sim["h"] > limit:
+                out.append(f"sim.h = {self.sim['h']:g} s: above {limit:g} s the robust law at delta = "
+                           f"{c['delta']:g} is not known to hold the tube (delta = 100 allows about 3 ms)")
+        return out
 
     def control_steps(self) -> int:
         """Control steps of one run (each one h long), as the loop counts them."""

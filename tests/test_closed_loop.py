@@ -120,7 +120,7 @@ def test_error_transformation_derivatives_match_finite_differences():
     (["initial.theta=[0.9, 0.0]"], "e1(0) = 0.7 rad is outside the tube"),
     (["controller.Tp=0.0"], "controller.Tp: 0.0 must be > 0"),
     (["controller.lambda_lo=-1"], "controller.lambda_lo"),
-    (["sim.h=0.002"], "(gamma + mu_max)*h"),
+    (["sim.h=0.002"], "h*(2 mu_max + gamma)"),
     (["controller.law=\"nonsense\""], "controller.law"),
     (["controller.nonsense=1"], "controller.nonsense: unknown field"),
     (["controller.sigma=nan"], "controller.sigma: nan is not finite"),
