@@ -69,6 +69,8 @@ def run_cmd(file, out, workers, executor_name, scheduler, retry_failed, new_buil
     from crtube.campaigns import load, run
     with reported_errors():
         c = load(file, settings)
+        for line in sorted({w for r in c.runs if r.scenario is not None for w in r.scenario.warnings()}):
+            click.echo(f"crtube: warning: {line}", err=True)
         previous = signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
         try:
             result = run(c, out, workers=workers, executor_name=executor_name, scheduler=scheduler,

@@ -38,7 +38,10 @@ def simulate_cmd(scenario_file, case, law_name, settings, out, metrics_out, plot
         for option, target in (("--out", out), ("--plot", plot),
                                ("--metrics", None if metrics_out in (None, "-") else Path(metrics_out))):
             writable_file(option, target)  # before the run, not after it
-        result = simulate(scenario_args.apply(sc, law_name, settings), method=method)
+        sc = scenario_args.apply(sc, law_name, settings)
+        for line in sc.warnings():
+            click.echo(f"crtube: warning: {line}", err=True)
+        result = simulate(sc, method=method)
         if out:
             result.to_parquet(out)
         if plot:
