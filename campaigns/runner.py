@@ -136,11 +136,16 @@ def _manifest(old: dict | None, campaign: spec.Campaign, ids: list[str], build: 
             "counts": {}, "run_ids": sorted(ids)}
 
 
-def _units(campaign: spec.Campaign, columns) -> dict[str, str]:
-    from crtube.fmu.variables import PLANT_PARAMETERS
-    plant = {v.name: v.unit for v in PLANT_PARAMETERS if v.unit}
-    return {c: plant[c.split(".", 1)[1]] for c in columns
-            if c.startswith(("plant.", "model.")) and c.split(".", 1)[1] in plant}
+def _units(columns) -> dict[str, str]:
+    """Units of the scenario columns, from the scenario's field table (initial.theta[0]: theta's)."""
+    from crtube.controller.scenario import BY_SECTION
+    out = {}
+    for c in columns:
+        section, _, name = c.partition(".")
+        f = BY_SECTION.get(section, {}).get(name.split("[", 1)[0])
+        if f is not None and f.unit:
+            out[c] = f.unit
+    return out
 
 
 def run(campaign: spec.Campaign, out: str | Path, *, workers: int | None = None, executor_name: str = "local",
@@ -220,7 +225,7 @@ def _consolidate(store: Store, campaign: spec.Campaign) -> pd.DataFrame:
     wanted = {identity.scenario_id(_key(r)) for r in campaign.runs}
     rows = [r for r in store.finished().values() if r.get("scenario_id") in wanted]
     columns = {k for r in rows for k in r}
-    return store.consolidate(rows, _units(campaign, columns)).to_pandas()
+    return store.consolidate(rows, _units(columns)).to_pandas()
 
 
 def status(out: str | Path) -> dict:

@@ -211,7 +211,7 @@ def parse(data: dict, *, source: str = "", path: Path | None = None,
     count = math.prod(len(v) for v in grid.values()) * n_zip
     if count > MAX_RUNS:
         raise CampaignError(f"grid: {count} runs is more than {MAX_RUNS}; split the campaign")
-    base_dir = path.parent if path else Path.cwd()
+    base_dir = path.resolve().parent if path else Path.cwd()  # absolute: Dask workers run elsewhere
     zip_rows = list(zip(*zipped.values(), strict=True)) if zipped else [()]
     if zipped and labels is None:
         labels = [", ".join(f"{k}={_short(v)}" for k, v in zip(zipped, row, strict=True)) for row in zip_rows]

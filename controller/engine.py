@@ -15,7 +15,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import law, metrics, references
-from .jit import hot
+from .jit import hot, hot_loop
 from .layouts import REC_FORCES, REC_MONITOR, REC_WEIGHTS, Memory, Monitor, Param, Signal, memory_size, record_columns
 from .scenario import Scenario
 from .status import DIVERGENCE_LIMIT, Stop
@@ -204,7 +204,7 @@ def seconds(fns, ts):
     return ts[0] + 1e-9 * ts[1]
 
 
-@hot
+@hot_loop
 def loop(fns, comp, me, n_steps, h, substeps, x, vr_in, vr_x, cp, mp, ref, dist, mem, ws, judge, rec, rec_every,
          budget):
     """The sampled-data loop: returns (Stop code, the step it stopped at). ``budget`` [s] of

@@ -34,14 +34,26 @@ def cache_root() -> Path:
 CACHE_DIR = cache_root() / "numba" / code_checksum()[:16]
 
 _compile = njit(cache=True, _nrt=False)  # type: ignore[call-overload]  # _nrt: numba-private, see above
+# A whole run's loop lets go of Python's lock: a Dask worker keeps answering its scheduler
+# meanwhile (the fmpy path's ctypes callbacks take the lock back for each call).
+_compile_released = njit(cache=True, _nrt=False, nogil=True)  # type: ignore[call-overload]
 
 
-def hot(func):
-    """Compile ``func`` for the hot path, cached in CACHE_DIR."""
+def _cached(compile_, func):
     # numba fixes a function's cache location when it is decorated, from its global setting
     saved = config.CACHE_DIR
     config.CACHE_DIR = str(CACHE_DIR)
     try:
-        return _compile(func)
+        return compile_(func)
     finally:
         config.CACHE_DIR = saved
+
+
+def hot(func):
+    """Compile ``func`` for the hot path, cached in CACHE_DIR."""
+    return _cached(_compile, func)
+
+
+def hot_loop(func):
+    """Like ``hot``, for a function that runs a whole simulation: without holding Python's lock."""
+    return _cached(_compile_released, func)

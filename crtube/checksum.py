@@ -24,12 +24,14 @@ def package_dirs() -> list[Path]:
 
 @functools.cache
 def code_checksum() -> str:
-    """SHA-256 over crtube's installed Python and C sources."""
+    """SHA-256 over crtube's installed Python and C sources, each named by its package
+    (crtube.controller/law.py), so an editable install and a wheel of the same sources agree."""
     h = hashlib.sha256()
-    seen = set()
-    for d in package_dirs():
+    dirs = dict(zip(SUBPACKAGES, package_dirs(), strict=True))
+    for name, d in dirs.items():
+        nested = [o for o in dirs.values() if o != d and o.is_relative_to(d)]  # installed: inside crtube/
         for p in sorted(d.rglob("*")):
-            if p.suffix in SOURCE_SUFFIXES and p not in seen and "__pycache__" not in p.parts:
-                seen.add(p)
-                h.update(p.relative_to(d).as_posix().encode() + b"\0" + p.read_bytes() + b"\0")
+            if p.suffix in SOURCE_SUFFIXES and "__pycache__" not in p.parts and \
+                    not any(p.is_relative_to(o) for o in nested):
+                h.update(f"{name}/{p.relative_to(d).as_posix()}".encode() + b"\0" + p.read_bytes() + b"\0")
     return h.hexdigest()
