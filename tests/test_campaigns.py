@@ -318,5 +318,9 @@ def test_convergence_campaign_reports_first_order_against_the_continuous_run(tmp
 
 
 def test_shipped_campaigns_expand():
-    for name, runs in (("paper", 18), ("robustness", 72), ("convergence", 7)):
-        assert len(load(ROOT / "campaigns" / f"{name}.toml").runs) == runs
+    expected = {"paper": 18, "convergence": 7, "robustness/amplitude_frequency": 280, "robustness/mismatch": 200,
+                "robustness/noise_delay": 128, "robustness/actuator_limit": 48, "robustness/quick": 24}
+    shipped = sorted(p for p in (ROOT / "campaigns").rglob("*.toml"))
+    assert {str(p.relative_to(ROOT / "campaigns").with_suffix("")) for p in shipped} == set(expected)
+    for path in shipped:
+        assert len(load(path).runs) == expected[str(path.relative_to(ROOT / "campaigns").with_suffix(""))], path

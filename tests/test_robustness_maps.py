@@ -1,0 +1,40 @@
+"""The quick robustness map (campaigns/robustness/quick.toml): the paper's law leaves the tube or
+diverges under sine torques the robust law holds, the h guard's cells are kept as refused, and
+the report draws the map and the table of the largest amplitude held."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from crtube.campaigns import load, run
+
+ROOT = Path(__file__).resolve().parents[1]
+QUICK = ROOT / "campaigns" / "robustness" / "quick.toml"
+AMP, FREQ = "disturbances.components.torque.amplitude", "disturbances.components.torque.frequency"
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("robustness") / "quick"
+    outcome = run(load(QUICK), out, workers=2)
+    assert outcome.exit_code() in (0, 1)     # 1: the paper's law diverges in some cells, as it should
+    return out
+
+
+@pytest.mark.campaign
+def test_quick_map_runs(quick):
+    runs = pd.read_parquet(quick / "runs.parquet")
+    assert len(runs) == 24 and not runs.status.isin(["failed", "timeout"]).any()
+    # the explicit law's h guard: h (2 mu_max + gamma) >= 2 at h = 1e-3, kept as a refused cell
+    refused = runs[runs.status == "refused"]
+    assert set(refused["controller.law"]) == {"proposed"} and set(refused["sim.h"]) == {1e-3} and len(refused) == 6
+    assert not refused["valid"].any() and refused["min_margin_1"].isna().all()
+    assert refused["message"].str.contains("sim.h").all()
+    robust = runs[runs["controller.law"] == "robust"]
+    assert (robust.status == "ok").all(), robust[["sim.h", AMP, FREQ, "status"]]
+    # where the robust law holds the tube at h = 1e-4, the paper's law leaves it or diverges
+    proposed = runs[(runs["controller.law"] == "proposed") & (runs["sim.h"] == 1e-4)]
+    lost = proposed[proposed[AMP] >= 0.1]
+    assert len(lost) == 4 and lost.status.isin(["tube_violated", "diverged"]).all(), lost.status
