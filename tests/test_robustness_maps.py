@@ -38,3 +38,24 @@ def test_quick_map_runs(quick):
     proposed = runs[(runs["controller.law"] == "proposed") & (runs["sim.h"] == 1e-4)]
     lost = proposed[proposed[AMP] >= 0.1]
     assert len(lost) == 4 and lost.status.isin(["tube_violated", "diverged"]).all(), lost.status
+
+
+@pytest.mark.campaign
+def test_quick_map_report(quick):
+    from crtube.campaigns import report
+    r = report.report(quick)
+    plot = next(p for p in r.plots if p.path.name == "robustness_map.png")
+    assert plot.path.is_file() and plot.path.with_suffix(".svg").is_file()
+    pts = plot.points
+    assert len(pts) == 24
+    # a cell without a margin is marked by its status, never given a colour value
+    bad = pts[pts.signed_margin.isna()]
+    assert len(bad) == 10 and set(bad.status) == {"1 refused", "1 diverged"}
+    assert (pts[(pts["controller.law"] == "robust")].signed_margin > 0).all()
+    held = pd.read_csv(quick / "report" / "amplitude_held.csv")
+    robust = held[held["controller.law"] == "robust"]
+    assert (robust.largest_amplitude_held == 1.0).all()
+    lost = held[(held["controller.law"] == "proposed") & (held["sim.h"] == 1e-4)]
+    assert (lost.largest_amplitude_held < 0.1).all() and (lost.capacity_proposed > 0).all()
+    assert (held[held["sim.h"] == 1e-3].query("`controller.law` == 'proposed'").first_not_held_status == "refused").all()
+    assert "Largest amplitude held" in r.html.read_text()
