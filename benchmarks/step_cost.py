@@ -54,7 +54,8 @@ def all_c_library() -> ctypes.CDLL:
     dll = ctypes.CDLL(str(lib))
     dll.crtube_all_c_loop.restype = ctypes.c_long
     P = ctypes.c_void_p
-    dll.crtube_all_c_loop.argtypes = [P, P, P, ctypes.c_int, P, ctypes.c_double, ctypes.c_long, ctypes.c_int, P, P, P]
+    dll.crtube_all_c_loop.argtypes = [P, P, P, ctypes.c_int, P, ctypes.c_double, ctypes.c_double, ctypes.c_long,
+                                      ctypes.c_int, P, P, P]
     return dll
 
 
@@ -67,7 +68,8 @@ def all_c(dll, sc, duration):
     arrays = [np.ascontiguousarray(a, dtype=float) for a in (prep.cp, prep.mp, plant, prep.ref.params)]
     c0, t0 = time.process_time(), time.perf_counter()
     done = dll.crtube_all_c_loop(*(a.ctypes.data for a in arrays[:3]), int(prep.ref.kind), arrays[3].ctypes.data,
-                                 prep.h, prep.n_steps, prep.substeps, x.ctypes.data, mem.ctypes.data, u.ctypes.data)
+                                 prep.h, float(prep.dist.u_max), prep.n_steps, prep.substeps, x.ctypes.data,
+                                 mem.ctypes.data, u.ctypes.data)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     assert done == prep.n_steps, "the all-C loop's state stopped being finite"
     return wall, 1e6 * wall / prep.n_steps, 1e6 * cpu / prep.n_steps, x

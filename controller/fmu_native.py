@@ -22,8 +22,10 @@ binary reads when it is instantiated. A table reference's spline travels in
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 import struct
+import sys
 import tempfile
 import uuid
 import xml.etree.ElementTree as ET
@@ -165,6 +167,11 @@ def _table() -> tuple[Variable, ...]:
         par("smc_p", "1", "pt_smc: exponent of the reaching law", **pos),
         par("smc_k", "1/s", "pt_smc: linear term -smc_k s of the reaching law", **nonneg),
         par("smc_phi", "rad/s", "pt_smc: boundary layer, tanh(s/smc_phi) for sign(s)", **pos),
+        par("L_obs", "rad/s", "robust: bandwidth L of the disturbance observer", **pos),
+        par("k_ph", "rad/s2", "robust: set-valued part of the implicit sliding step, as an acceleration", **nonneg),
+        par("sample_period", "s", "robust: the control period h its implicit step and observer assume; doStep "
+            "takes steps of this size", **pos),
+        par("u_max", "N.m", "Actuator limit: the law saturates |tau_i| <= u_max (the largest double: none)", **pos),
         par("yr_offset1", "rad", "Reference: y_r of joint 1 before the shape is added (sine, step_ramp, multisine)"),
         par("yr_offset2", "rad", "As yr_offset1, joint 2"),
         par("sine_amplitude", "rad", "Reference sine: y_r = offset + amplitude sin(omega t)"),
@@ -252,7 +259,9 @@ def layout_header() -> str:
              *_enum("MP_", ((m.name, m.value) for m in ModelParam), "N_MODEL_PARAM"),
              "/* reference kinds (controller/references.py) */",
              *_enum("REF_", ((k.upper(), c) for k, c in references.KINDS.items()), "N_REF_KIND"),
-             f"#define MAX_NEURONS {law.MAX_NEURONS}", "", "#endif", ""]
+             f"#define MAX_NEURONS {law.MAX_NEURONS}",
+             f"#define SLIDING_LAYER {law.SLIDING_LAYER!r} /* [s] the robust law's Sgn(0) on the continuous path */",
+             "", "#endif", ""]
     return "\n".join(lines)
 
 
@@ -437,6 +446,8 @@ def start_values(scenario: Scenario) -> tuple[dict[str, float | int | bool], ref
     pair = [2.0, 2.0] if auto else (q0 if isinstance(q0, list) else [q0, q0])
     values.update(q0_auto=auto, q0_1=pair[0], q0_2=pair[1], use_reference_inputs=False)
     values.update(law=int(Law[c["law"]]), boundary=int(Boundary[c["boundary"]]), neurons=int(c["neurons"]))
+    u_max = float(scenario.disturbances["u_max"])
+    values.update(sample_period=float(scenario.sim["h"]), u_max=u_max if math.isfinite(u_max) else sys.float_info.max)
     for p in Param:
         if p.name not in values and p.name not in RESOLVED_PARAMS:
             values[p.name] = float(c[p.name])

@@ -192,14 +192,14 @@ T_SIDE = 0.6  # past Tp and Tc of every paper case
 
 def _states(sc):
     """The closed loop's states at every step, from crtube's own sampled loop."""
-    rec = simulate(sc.with_overrides([f"sim.h={H_SIDE}", f"sim.record_every={H_SIDE}"]), duration=T_SIDE).to_pandas()
+    rec = simulate(sc.with_overrides([f"sim.record_every={H_SIDE}"]), duration=T_SIDE).to_pandas()
     return rec[["theta1", "theta2", "omega1", "omega2"]].to_numpy()
 
 
 @pytest.mark.parametrize("case", (1, 2, 3))
 @pytest.mark.parametrize("law", LAWS)
 def test_c_law_gives_the_python_torques_at_every_step(tmp_path, case, law):
-    sc = paper_case(case).with_overrides([f'controller.law="{law}"'])
+    sc = paper_case(case).with_overrides([f'controller.law="{law}"', f"sim.h={H_SIDE}"])
     x = _states(sc)
     ctl = Controller(sc)
     ref = references.build(sc.reference)
@@ -636,3 +636,28 @@ def test_flipped_bits_in_a_state_are_refused_or_give_a_usable_state(fmus):
         fmu.fmu.freeFMUstate(state)
     fmu.free()
     assert 0 < refused < 400
+
+
+def test_actuator_limit_saturates_like_the_python_law(tmp_path):
+    sc = paper_case(1).with_overrides(["disturbances.u_max=2.0", 'controller.law="robust"'])
+    fmu = Slave(export_controller(tmp_path, sc))
+    assert fmu.start_value("u_max") == 2.0 and fmu.start_value("sample_period") == 1e-5
+    fmu.start()
+    fmu.fmu.exitInitializationMode()
+    theta = [0.0, 0.0]
+    got = _fmu_torques(fmu, 300, 1e-5, theta=theta)[:, :2]
+    fmu.free()
+    ctl, ref = Controller(sc), references.build(sc.reference)
+    want = np.array([ctl.step(k * 1e-5, theta, [0.0, 0.0], *ref(k * 1e-5), 1e-5, True) for k in range(300)])
+    assert np.abs(want).max() == 2.0 and np.abs(got - want).max() <= 1e-12 * 2.0
+
+
+def test_robust_law_steps_only_at_its_sample_period(tmp_path):
+    fmu = Slave(export_controller(tmp_path, paper_case(1).with_overrides(['controller.law="robust"'])))
+    fmu.start()
+    fmu.fmu.exitInitializationMode()
+    with pytest.raises(FMICallException):
+        fmu.step(0.0, 2e-5)
+    assert "but the robust law's implicit step and observer are for sample_period = 1e-05" in fmu.last_message
+    fmu.step(0.0, 1e-5)
+    fmu.free()

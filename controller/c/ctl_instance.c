@@ -365,7 +365,8 @@ static Status update_outputs(FmuCore *c, const char *fn) {
     reference_at(ctl, v, s->ref, t, yr, dyr, ddyr);
     const double th[2] = {v[VR_theta1], v[VR_theta2]}, om[2] = {v[VR_omega1], v[VR_omega2]};
     RobotParams model = model_of(v);
-    ctl_control(s->cp, &model, t, th, om, yr, dyr, ddyr, s->mem, s->mon, &s->step, u);
+    ctl_control(s->cp, &model, v[VR_sample_period], v[VR_u_max], t, th, om, yr, dyr, ddyr, s->mem, s->mon, &s->step,
+                u);
     v[VR_tau1] = u[0];
     v[VR_tau2] = u[1];
     for (size_t k = 0; k < CTL_N_MONITOR_OUTPUTS; k++) v[CTL_MONITOR_OUTPUT[k].vr] = s->mon[CTL_MONITOR_OUTPUT[k].monitor];
@@ -590,6 +591,10 @@ Status model_do_step(FmuCore *c, double t0, double h, const char *fn) {
     if (!(fabs(t0 - t) <= 1e-12 * fmax(1.0, fabs(t))))
         return fmu_fail(c, "%s: currentCommunicationPoint = %.16g but the FMU is at time %.16g", fn, t0, t);
     if (!isfinite(t + h)) return fmu_fail(c, "%s: the step would end at t = %g", fn, t + h);
+    double hs = s->v[VR_sample_period];
+    if ((int)s->cp[P_law] == LAW_robust && !(fabs(h - hs) <= 1e-12 * hs))
+        return fmu_fail(c, "%s: communicationStepSize = %.16g, but the robust law's implicit step and observer are "
+                        "for sample_period = %.16g", fn, h, hs);
     if (update_outputs(c, fn) != ST_OK) return ST_ERROR;
     if (!isfinite(s->v[VR_tau1]) || !isfinite(s->v[VR_tau2])) {
         c->mode = MODE_STEP_FAILED;

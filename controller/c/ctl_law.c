@@ -144,12 +144,33 @@ static double smc_reaching(const double *cp, double sv) {
     return -(1.0 / (p * T)) * exp(pow(a, p)) * pow(a, 1.0 - p) * tanh(sv / phi) - k * sv;
 }
 
+/* The robust law's sliding feedback phi(s) = Sgn(s) max((mu + gamma)|s|, K), K = r k_ph: the s-loop
+ * ds/dt = -phi(s) stepped by backward Euler over the hold of length h from the hold-aware
+ * prediction s0 (h = 0: phi itself, Sgn(0) resolved by a boundary layer of SLIDING_LAYER). */
+static double implicit_feedback(double sv, double r, double z, double dz, double mu, double dmu, double gamma,
+                                double k_ph, double h) {
+    double g = mu + gamma;
+    double K = r * k_ph;
+    if (h == 0.0) {
+        double a = fabs(sv);
+        return (sv >= 0.0 ? 1.0 : -1.0) * fmax(g * a, fmin(a / SLIDING_LAYER, K));
+    }
+    double hp = h * (1.0 + 0.5 * mu * h); /* the hold-aware prediction horizon */
+    double s0 = sv - 0.5 * mu * h * h * (dmu * z + mu * dz);
+    double a0 = fabs(s0);
+    if (a0 <= hp * K) return s0 / hp;
+    /* the step's end s1 solves s1 + hp phi(s1) = s0, in the regime phi's size says */
+    double a1 = a0 / (1.0 + hp * g);
+    if (g * a1 < K) a1 = a0 - hp * K;
+    return (a0 - a1) / hp * (s0 > 0.0 ? 1.0 : -1.0);
+}
+
 /* Boundary, transformation and sliding variable of joint i: s, r and v/r, the model-based
  * part of the law without the RL term. */
 typedef struct { double s, r, a; } Joint;
 
 static Joint joint(const double *cp, int i, double t, int law, double e, double de, double mu, double dmu,
-                   double f, double ddyr, double *mon) {
+                   double f, double ddyr, double *mon, double h) {
     Bounds b = bounds(cp, i, t);
     double eps_raw = (e - b.b_lo) / b.w;
     mon[MON_e1 + i] = e;
@@ -179,7 +200,9 @@ static Joint joint(const double *cp, int i, double t, int law, double e, double 
     default: { /* the paper's law and its ablations */
         j.s = x.dz + mu * x.z;
         double gamma = 0.5 * (cp[P_gamma_a] + cp[P_gamma_c]);
-        double v = (mu + gamma) * j.s + x.r * (f - ddyr) + x.dr * de + x.dom + dmu * x.z + mu * x.dz;
+        double fb = law == LAW_robust ? implicit_feedback(j.s, x.r, x.z, x.dz, mu, dmu, gamma, cp[P_k_ph], h)
+                                      : (mu + gamma) * j.s;
+        double v = fb + x.r * (f - ddyr) + x.dr * de + x.dom + dmu * x.z + mu * x.dz;
         j.r = x.r;
         j.a = -v / x.r;
     }
@@ -189,19 +212,53 @@ static Joint joint(const double *cp, int i, double t, int law, double e, double 
 }
 
 /* The laws with the actor-critic network. */
-static int learns(int law) { return law == LAW_proposed || law == LAW_const_mu || law == LAW_no_tube; }
+static int learns(int law) {
+    return law == LAW_proposed || law == LAW_const_mu || law == LAW_no_tube || law == LAW_robust;
+}
 
-void ctl_control(const double *cp, const RobotParams *model, double t, const double th[2], const double om[2],
-                 const double yr[2], const double dyr[2], const double ddyr[2], const double *mem, double *mon,
-                 CtlStep *step, double u[2]) {
+/* The nominal model's acceleration M^-1 (u - n) at a state under the torque u. */
+static void predicted_acceleration(const RobotParams *model, const double th[2], const double om[2],
+                                   const double u[2], double a[2]) {
+    double f[2], M[3];
+    robot_drift(model, th, om, f, M);
+    double det = M[0] * M[2] - M[1] * M[1];
+    a[0] = f[0] + (M[2] * u[0] - M[1] * u[1]) / det;
+    a[1] = f[1] + (M[0] * u[1] - M[1] * u[0]) / det;
+}
+
+/* The sampled disturbance observer (law._observe) at the sample (th, om): its estimate after the
+ * sample into d, from the previous sample in mem (none yet: the estimate stays). */
+static void observe(const double *cp, const RobotParams *model, double h, const double om[2], const double *mem,
+                    double d[2]) {
+    d[0] = mem[MEM_obs1], d[1] = mem[MEM_obs2];
+    if (!(mem[MEM_primed] > 0.0)) return;
+    double beta = 1.0 - exp(-cp[P_L_obs] * h);
+    const double th_prev[2] = {mem[MEM_theta_prev1], mem[MEM_theta_prev2]};
+    const double om_prev[2] = {mem[MEM_omega_prev1], mem[MEM_omega_prev2]};
+    const double u_prev[2] = {mem[MEM_u_prev1], mem[MEM_u_prev2]};
+    double a[2];
+    predicted_acceleration(model, th_prev, om_prev, u_prev, a);
+    d[0] = mem[MEM_obs1] + beta * ((om[0] - mem[MEM_omega_prev1]) / h - a[0] - mem[MEM_obs1]);
+    d[1] = mem[MEM_obs2] + beta * ((om[1] - mem[MEM_omega_prev2]) / h - a[1] - mem[MEM_obs2]);
+}
+
+void ctl_control(const double *cp, const RobotParams *model, double h, double u_max, double t, const double th[2],
+                 const double om[2], const double yr[2], const double dyr[2], const double ddyr[2],
+                 const double *mem, double *mon, CtlStep *step, double u[2]) {
     double f[2], M[3];
     robot_drift(model, th, om, f, M);
     int law = (int)cp[P_law];
+    step->th[0] = th[0], step->th[1] = th[1], step->om[0] = om[0], step->om[1] = om[1];
+    if (law == LAW_robust) { /* the observer's estimate joins the nominal drift: f_e = f + d_hat */
+        observe(cp, model, h, om, mem, step->obs);
+        f[0] += step->obs[0];
+        f[1] += step->obs[1];
+    }
     double mu, dmu;
     gain(cp, t, &mu, &dmu);
     mon[MON_mu] = mu;
-    Joint j1 = joint(cp, 0, t, law, th[0] - yr[0], om[0] - dyr[0], mu, dmu, f[0], ddyr[0], mon);
-    Joint j2 = joint(cp, 1, t, law, th[1] - yr[1], om[1] - dyr[1], mu, dmu, f[1], ddyr[1], mon);
+    Joint j1 = joint(cp, 0, t, law, th[0] - yr[0], om[0] - dyr[0], mu, dmu, f[0], ddyr[0], mon, h);
+    Joint j2 = joint(cp, 1, t, law, th[1] - yr[1], om[1] - dyr[1], mu, dmu, f[1], ddyr[1], mon, h);
     double a1 = j1.a, a2 = j2.a;
     step->s[0] = j1.s, step->s[1] = j2.s, step->mu = mu;
     if (learns(law)) {
@@ -218,10 +275,23 @@ void ctl_control(const double *cp, const RobotParams *model, double t, const dou
     }
     u[0] = M[0] * a1 + M[1] * a2;
     u[1] = M[1] * a1 + M[2] * a2;
+    if (isfinite(u[0]) && isfinite(u[1])) {
+        u[0] = fmin(fmax(u[0], -u_max), u_max);
+        u[1] = fmin(fmax(u[1], -u_max), u_max);
+    }
+    step->u[0] = u[0], step->u[1] = u[1];
 }
 
 void ctl_learn(const double *cp, double h, const CtlStep *step, double *mem) {
-    if (!learns((int)cp[P_law])) return;
+    int law = (int)cp[P_law];
+    if (law == LAW_robust) { /* the sample becomes the observer's previous one */
+        mem[MEM_obs1] = step->obs[0], mem[MEM_obs2] = step->obs[1];
+        mem[MEM_theta_prev1] = step->th[0], mem[MEM_theta_prev2] = step->th[1];
+        mem[MEM_omega_prev1] = step->om[0], mem[MEM_omega_prev2] = step->om[1];
+        mem[MEM_primed] = 1.0;
+        if (isfinite(step->u[0]) && isfinite(step->u[1])) mem[MEM_u_prev1] = step->u[0], mem[MEM_u_prev2] = step->u[1];
+    }
+    if (!learns(law)) return;
     /* dW_c/dt = -Gamma_c (Phi s' + mu W_c), dW_a/dt = -Gamma_a mu (W_a - W_c) (Eqs. 61, 68): each
      * pair (W_a, W_c) of one neuron and joint from its own old values, so in place. */
     double Ga = cp[P_Gamma_a], Gc = cp[P_Gamma_c], mu = step->mu;
@@ -237,10 +307,10 @@ void ctl_learn(const double *cp, double h, const CtlStep *step, double *mem) {
         }
 }
 
-void ctl_step(const double *cp, const RobotParams *model, double h, double t, const double th[2],
+void ctl_step(const double *cp, const RobotParams *model, double h, double u_max, double t, const double th[2],
               const double om[2], const double yr[2], const double dyr[2], const double ddyr[2], double *mem,
               double *mon, double u[2]) {
     CtlStep step;
-    ctl_control(cp, model, t, th, om, yr, dyr, ddyr, mem, mon, &step, u);
+    ctl_control(cp, model, h, u_max, t, th, om, yr, dyr, ddyr, mem, mon, &step, u);
     ctl_learn(cp, h, &step, mem);
 }

@@ -13,25 +13,32 @@
 #include "crtube_law_layout.h"
 #include "robot.h"
 
-/* What a control step hands to the learning step that may follow it with the same inputs. */
+/* What a control step hands to the memory's step that may follow it with the same inputs. */
 typedef struct {
     double s[2];              /* sliding variables */
     double mu;                /* prescribed-time gain */
     double phi[MAX_NEURONS];  /* RBF activations (the first cp[P_neurons]) */
+    double obs[2];            /* robust: the observer's estimate after this sample */
+    double th[2], om[2];      /* the sample, and the torques applied after it (saturated) */
+    double u[2];
 } CtlStep;
 
-/* One control step at time t of the law cp[P_law]: the torques into u, the monitor (layout
- * Monitor) into mon, and into step what ctl_learn needs. mem (layout Memory) is only read. */
-void ctl_control(const double *cp, const RobotParams *model, double t, const double th[2], const double om[2],
-                 const double yr[2], const double dyr[2], const double ddyr[2], const double *mem, double *mon,
-                 CtlStep *step, double u[2]);
+/* One control step at time t of the law cp[P_law] with sampling period h (> 0) and actuator
+ * limit u_max: the torques into u (saturated; a non-finite pair is left as it is, and must not
+ * reach the plant), the monitor (layout Monitor) into mon, and into step what ctl_learn needs.
+ * mem (layout Memory) is only read: the torque is the one law.control(..., learn=True) applies,
+ * whose memory step (the robust law's observer sample, the weights) ctl_learn then takes. */
+void ctl_control(const double *cp, const RobotParams *model, double h, double u_max, double t, const double th[2],
+                 const double om[2], const double yr[2], const double dyr[2], const double ddyr[2],
+                 const double *mem, double *mon, CtlStep *step, double u[2]);
 
-/* The memory's step over one control period h after ctl_control with the same inputs (for the
- * learning laws: one forward-Euler step of the actor and critic weights; else nothing). */
+/* The memory's step over one control period h after ctl_control with the same inputs: the
+ * robust law's observer takes its sample, the learning laws' actor and critic weights one
+ * forward-Euler step; nothing for the other laws. */
 void ctl_learn(const double *cp, double h, const CtlStep *step, double *mem);
 
 /* ctl_control followed by ctl_learn: law.control(..., learn=True). */
-void ctl_step(const double *cp, const RobotParams *model, double h, double t, const double th[2],
+void ctl_step(const double *cp, const RobotParams *model, double h, double u_max, double t, const double th[2],
               const double om[2], const double yr[2], const double dyr[2], const double ddyr[2], double *mem,
               double *mon, double u[2]);
 
