@@ -175,7 +175,8 @@ def test_an_edit_to_a_called_function_in_another_file_is_compiled_anew(tmp_path)
     dirs = package_dirs()
     shutil.copytree(dirs[0], root, ignore=shutil.ignore_patterns("__pycache__"))
     for name, d in zip(("fmu", "controller", "campaigns", "cli"), dirs[1:], strict=True):
-        shutil.copytree(d, root / name, ignore=shutil.ignore_patterns("__pycache__", "build"))
+        # installed, the subpackages are inside crtube/ already; editable, they come from the checkout
+        shutil.copytree(d, root / name, ignore=shutil.ignore_patterns("__pycache__", "build"), dirs_exist_ok=True)
     cache = tmp_path / "cache"
     before = _probe(cache, "law", site)
     nominal = root / "controller" / "nominal.py"

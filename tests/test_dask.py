@@ -292,7 +292,9 @@ def test_a_worker_of_another_build_joining_late_is_refused_by_address(tmp_path, 
     assert not (out / "runs.parquet").exists() or len(runs(out)) == 0
 
 
-def test_a_worker_that_reads_another_reference_table_or_none_is_refused(tmp_path, cluster):
+def test_a_relative_campaign_path_reaches_workers_that_run_elsewhere(tmp_path, cluster):
+    """The campaign's folder is resolved to an absolute path before runs go out, so a worker
+    whose working folder differs still reads the same table (on a shared file system)."""
     here = tmp_path / "here"  # the coordinator's folder; the workers run in tmp_path
     here.mkdir()
     (here / "ref.csv").write_text("t,y_r1,y_r2\n" + "".join(f"{t},{0.2 + 0.1 * t},{0.3 - 0.1 * t}\n"
@@ -304,12 +306,7 @@ def test_a_worker_that_reads_another_reference_table_or_none_is_refused(tmp_path
     out = tmp_path / "out"
     args = ("campaign", "run", "c.toml", "--out", str(out), "--executor", "dask", "--scheduler", address)
     r = subprocess.run([CRTUBE, *args], check=False, capture_output=True, text=True, timeout=90, cwd=here)
-    assert r.returncode == 1, r.stderr
-    one_line(r.stderr, r"crtube: Dask worker tcp://127\.0\.0\.1:\d+: cannot read the reference table ref\.csv "
-                       r"\(No such file or directory\); every worker needs the campaign's files at the same path .*")
-    assert not (out / "runs.parquet").exists() or len(runs(out)) == 0  # no run failed for want of its file
-    again = crtube(*args[:2], str(here / "c.toml"), *args[3:])  # an absolute path: the workers find it
-    assert again.returncode == 0, again.stderr
+    assert r.returncode == 0, r.stderr
     assert len(runs(out)) == 2
 
 
