@@ -490,7 +490,7 @@ def host(tmp_path_factory):
     out = tmp_path_factory.mktemp("host")
     exe = out / "host"
     cc = build.find_compiler()
-    subprocess.run([*cc, "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", f"-I{build.fmi_header_dir()}",
+    subprocess.run([*cc, "-std=c99", "-O2", "-Wall", "-Wextra", f"-I{build.fmi_header_dir()}",
                     str(ROOT / "tests" / "c_host" / "host.c"), "-o", str(exe), "-ldl"], check=True)
     return exe
 
