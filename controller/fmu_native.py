@@ -169,8 +169,8 @@ def _table() -> tuple[Variable, ...]:
         par("smc_phi", "rad/s", "pt_smc: boundary layer, tanh(s/smc_phi) for sign(s)", **pos),
         par("L_obs", "rad/s", "robust: bandwidth L of the disturbance observer", **pos),
         par("k_ph", "rad/s2", "robust: set-valued part of the implicit sliding step, as an acceleration", **nonneg),
-        par("sample_period", "s", "robust: the control period h its implicit step and observer assume; doStep "
-            "takes steps of this size", **pos),
+        par("sample_period", "s", "robust: the control period h its implicit step and observer are computed for "
+            "(set it to the communication step size)", **pos),
         par("u_max", "N.m", "Actuator limit: the law saturates |tau_i| <= u_max (the largest double: none)", **pos),
         par("yr_offset1", "rad", "Reference: y_r of joint 1 before the shape is added (sine, step_ramp, multisine)"),
         par("yr_offset2", "rad", "As yr_offset1, joint 2"),

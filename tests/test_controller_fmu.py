@@ -652,12 +652,15 @@ def test_actuator_limit_saturates_like_the_python_law(tmp_path):
     assert np.abs(want).max() == 2.0 and np.abs(got - want).max() <= 1e-12 * 2.0
 
 
-def test_robust_law_steps_only_at_its_sample_period(tmp_path):
+def test_robust_law_takes_a_step_of_another_size_than_its_sample_period(tmp_path):
+    """Its torque is computed for sample_period before the step; a step of another size (a
+    master's last step, cut at its stop time) is taken with that torque."""
     fmu = Slave(export_controller(tmp_path, paper_case(1).with_overrides(['controller.law="robust"'])))
+    assert fmu.start_value("sample_period") == 1e-5
     fmu.start()
     fmu.fmu.exitInitializationMode()
-    with pytest.raises(FMICallException):
-        fmu.step(0.0, 2e-5)
-    assert "but the robust law's implicit step and observer are for sample_period = 1e-05" in fmu.last_message
-    fmu.step(0.0, 1e-5)
+    for k in range(3):
+        fmu.step(k * 1e-5, 1e-5)
+    fmu.step(3e-5, 0.7e-5)
+    assert fmu.get("time")[0] == pytest.approx(3.7e-5, rel=1e-15) and all(map(math.isfinite, fmu.get("tau1", "tau2")))
     fmu.free()

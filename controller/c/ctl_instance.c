@@ -591,10 +591,9 @@ Status model_do_step(FmuCore *c, double t0, double h, const char *fn) {
     if (!(fabs(t0 - t) <= 1e-12 * fmax(1.0, fabs(t))))
         return fmu_fail(c, "%s: currentCommunicationPoint = %.16g but the FMU is at time %.16g", fn, t0, t);
     if (!isfinite(t + h)) return fmu_fail(c, "%s: the step would end at t = %g", fn, t + h);
-    double hs = s->v[VR_sample_period];
-    if ((int)s->cp[P_law] == LAW_robust && !(fabs(h - hs) <= 1e-12 * hs))
-        return fmu_fail(c, "%s: communicationStepSize = %.16g, but the robust law's implicit step and observer are "
-                        "for sample_period = %.16g", fn, h, hs);
+    /* The torque of this step was computed for sample_period (the robust law's implicit step and
+     * observer need h before the step); a master may still take another step, as one that sums
+     * its time does by rounding and cuts its last step at the stop time. */
     if (update_outputs(c, fn) != ST_OK) return ST_ERROR;
     if (!isfinite(s->v[VR_tau1]) || !isfinite(s->v[VR_tau2])) {
         c->mode = MODE_STEP_FAILED;
