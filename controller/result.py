@@ -47,14 +47,17 @@ class Result:
     def to_parquet(self, path) -> None:
         import pyarrow as pa
         import pyarrow.parquet as pq
-        table = pa.Table.from_pandas(self.series, preserve_index=False)
+        # straight from the columns: no pandas metadata to carry, and no conversion thread pool
+        table = pa.table({c: self.series[c].to_numpy() for c in self.series.columns})
         meta = {b"crtube.units": json.dumps({c: UNITS.get(c, "1") for c in self.series.columns}).encode(),
                 b"crtube.status": self.status.encode(), b"crtube.message": self.message.encode(),
                 b"crtube.scenario": json.dumps(self.scenario.to_dict()).encode(),
                 b"crtube.metrics": json.dumps(self._metrics).encode(), b"crtube.method": self.method.encode(),
                 b"crtube.solver": json.dumps(self.solver).encode(),
                 b"crtube.base_dir": json.dumps(self.scenario.base_dir).encode()}
-        pq.write_table(table.replace_schema_metadata({**(table.schema.metadata or {}), **meta}), path)
+        # dictionary encoding finds nothing to share in float signals and cost most of a 1 kHz
+        # run's time (30 of 51 ms for 10 s at 1 ms records; benchmarks/campaign_throughput.py)
+        pq.write_table(table.replace_schema_metadata(meta), path, use_dictionary=False)
 
     @classmethod
     def from_parquet(cls, path) -> Result:
