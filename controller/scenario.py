@@ -311,10 +311,11 @@ class Scenario:
         h = sim["h"]
         if not h < c["Tp"]:
             raise ValueError(f"sim.h: {h!r} must be smaller than controller.Tp = {c['Tp']!r}")
-        explicit_mu = {"proposed": "mu_max", "no_rl": "mu_max", "no_tube": "mu_max", "const_mu": "mu_const"}
-        if c["law"] in explicit_mu:
-            # the explicit sampled s-loop s' = (1 - h (2 mu + gamma)) s is stable only for h (2 mu + gamma) < 2
-            g, mu_name = (c["gamma_a"] + c["gamma_c"]) / 2, explicit_mu[c["law"]]
+        if c["law"] in ("proposed", "no_rl", "no_tube", "const_mu"):
+            # the explicit sampled s-loop s' = (1 - h (2 mu + gamma)) s is stable only for h (2 mu + gamma) < 2,
+            # with mu's largest value: its cap before Tp, delta after it (const_mu: mu_const throughout)
+            g = (c["gamma_a"] + c["gamma_c"]) / 2
+            mu_name = "mu_const" if c["law"] == "const_mu" else "mu_max" if c["mu_max"] >= c["delta"] else "delta"
             if not h * (2 * c[mu_name] + g) < 2:
                 raise ValueError(f"sim.h: h*(2 {mu_name} + gamma) = {h * (2 * c[mu_name] + g):.3g} must be < 2 for a "
                                  f"stable sampled sliding surface of the {c['law']} law (h < "
