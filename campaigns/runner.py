@@ -17,7 +17,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pandas as pd
-from crtube.controller.layouts import record_columns
 from crtube.controller.metrics import METRICS
 from crtube.controller.status import Status
 
@@ -90,12 +89,10 @@ def _row(run: spec.Run, rid: str, outcome: dict, campaign: spec.Campaign) -> dic
 
 
 def _check_budget(campaign: spec.Campaign) -> None:
+    if not campaign.record:
+        return
     for r in campaign.runs:
-        if r.scenario is None:
-            continue
-        sim = r.scenario.sim
-        rows = int(sim["duration"] / sim["record_every"]) + 1
-        size = rows * len(record_columns(int(r.scenario.controller["neurons"]))) * 8 if campaign.record else 0
+        size = r.scenario.record_bytes() if r.scenario is not None else 0
         if size > campaign.max_record_bytes:
             raise spec.CampaignError(
                 f"campaign.max_record_bytes: run {r.index} would write {size / 2**20:.0f} MiB of time series, more "
