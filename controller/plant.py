@@ -39,8 +39,8 @@ _FMI2_NAMES = {"set_real": "fmi2SetReal", "get_real": "fmi2GetReal", "set_states
                "get_derivatives": "fmi2GetDerivatives", "do_step": "fmi2DoStep", "set_time": "fmi2SetTime"}
 
 
-# The loop's clock (for a run's time budget): libc's clock_gettime(CLOCK_MONOTONIC, timespec*).
-CLOCK_MONOTONIC = 1
+# The loop's clock (for a run's time budget): libc's clock_gettime(clockid, timespec*); the loop
+# (engine.seconds) names the clock.
 _clock_gettime = ctypes.CFUNCTYPE(_int, _int, _vp)(("clock_gettime", ctypes.CDLL(None)))
 
 
