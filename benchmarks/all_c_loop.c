@@ -30,7 +30,7 @@ EXPORT long crtube_all_c_loop(const double *cp, const double *mp, const double *
         ctl_reference(kind, p, NULL, t, yr, dyr, ddyr);
         ctl_step(cp, &model, h, u_max, t, x, x + 2, yr, dyr, ddyr, mem, mon, u);
         if (k == n_steps) break;
-        if (robot_rk4(&true_plant, x, u, dt, substeps) < substeps) return k;
+        if (robot_rk4(&true_plant, x, u, NULL, dt, substeps) < substeps) return k;
     }
     return n_steps;
 }

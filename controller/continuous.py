@@ -44,8 +44,8 @@ def rhs(fns, comp, t, y, dy, cp, mp, ref, dist, vr_in, mem, ws):
     """dy/dt of the closed loop; returns the FMU calls' combined status (0: all OK)."""
     _law_at(t, y, cp, mp, ref, dist, mem, ws)
     inputs = ws.inputs
-    inputs[0], inputs[1], inputs[2], inputs[3] = ws.u[0], ws.u[1], ws.d[0], ws.d[1]
-    st = fns.set_real(comp, vr_in.ctypes.data, 4, inputs.ctypes.data) | fns.set_time(comp, t)
+    engine.fill_inputs(inputs, ws.u, ws.d)
+    st = fns.set_real(comp, vr_in.ctypes.data, engine.N_INPUTS, inputs.ctypes.data) | fns.set_time(comp, t)
     st |= fns.set_states(comp, ws.meas.ctypes.data, 4) | fns.get_derivatives(comp, dy.ctypes.data, 4)
     law.weight_rates(cp, ws.mon[Monitor.s1], ws.mon[Monitor.s2], ws.mon[Monitor.mu], ws.phi, mem, ws.rates)
     for j in range(Memory.WEIGHTS):

@@ -23,6 +23,8 @@ from .status import DIVERGENCE_LIMIT, Stop
 __all__ = ["Prepared", "Scratch", "loop", "record_columns"]
 
 FMI_DISCARD = 2
+N_DISTURBANCES = 4  # d1, d2, F_tip_x, F_tip_z
+N_INPUTS = 2 + N_DISTURBANCES
 CLOCK_EVERY = 4096  # steps between two looks at the clock (a step costs well under a microsecond)
 CLOCK_MONOTONIC = 1
 
@@ -78,9 +80,9 @@ class Scratch(NamedTuple):
     dyr: np.ndarray
     ddyr: np.ndarray
     u: np.ndarray           # applied (saturated) torques
-    d: np.ndarray           # disturbance torques
+    d: np.ndarray           # disturbances: torques d1, d2 [N.m], tip force F_tip_x, F_tip_z [N]
     meas: np.ndarray        # measured theta, omega
-    inputs: np.ndarray      # tau1, tau2, d1, d2 as sent to the FMU
+    inputs: np.ndarray      # tau1, tau2, d1, d2, F_tip_x, F_tip_z as sent to the FMU
     k1: np.ndarray
     k2: np.ndarray
     k3: np.ndarray
@@ -93,8 +95,8 @@ class Scratch(NamedTuple):
 def scratch(neurons: int, delay: int = 0) -> Scratch:
     n = max(neurons, 1)
     v = np.zeros
-    return Scratch(v(n), v(4 * n), v(len(Monitor)), v(2), v(2), v(2), v(2), v(2), v(4), v(4), v(4), v(4),
-                   v(4), v(4), v(4), v((delay + 1, 4)), np.zeros(2, dtype=np.int64))
+    return Scratch(v(n), v(4 * n), v(len(Monitor)), v(2), v(2), v(2), v(2), v(N_DISTURBANCES), v(4),
+                   v(N_INPUTS), v(4), v(4), v(4), v(4), v(4), v((delay + 1, 4)), np.zeros(2, dtype=np.int64))
 
 
 @hot
@@ -111,15 +113,35 @@ def _interp(samples, dt, t, i):
 
 @hot
 def disturbance(t, dist, d):
-    """External torques d(t): band-limited noise, sinusoids (joint, amplitude, Hz, phase), steps."""
+    """External torques d(t) (band-limited noise, sinusoids, steps) into d[0], d[1], and the tip
+    force (sinusoids, steps along their directions) into d[2], d[3]."""
     for i in range(2):
         d[i] = _interp(dist.torque, dist.torque_dt, t, i)
+    d[2] = d[3] = 0.0
     sines, steps = dist.sines, dist.steps
     for j in range(sines.shape[0]):
         d[int(sines[j, 0]) - 1] += sines[j, 1] * math.sin(2.0 * math.pi * sines[j, 2] * t + sines[j, 3])
     for j in range(steps.shape[0]):
         if t >= steps[j, 1]:
             d[int(steps[j, 0]) - 1] += steps[j, 2]
+    tips = dist.tip_sines
+    for j in range(tips.shape[0]):
+        f = tips[j, 2] * math.sin(2.0 * math.pi * tips[j, 3] * t + tips[j, 4])
+        d[2] += tips[j, 0] * f
+        d[3] += tips[j, 1] * f
+    tips = dist.tip_steps
+    for j in range(tips.shape[0]):
+        if t >= tips[j, 2]:
+            d[2] += tips[j, 0] * tips[j, 3]
+            d[3] += tips[j, 1] * tips[j, 3]
+
+
+@hot
+def fill_inputs(inputs, u, d):
+    """The FMU's inputs in plant.input_references order: the torques u, then the disturbances d."""
+    inputs[0], inputs[1] = u[0], u[1]
+    for j in range(N_DISTURBANCES):
+        inputs[2 + j] = d[j]
 
 
 @hot
@@ -160,7 +182,8 @@ def record_row(rec, row, t, x, ws, mem, n):
     for j in range(ws.mon.shape[0]):
         rec[row, REC_MONITOR + j] = ws.mon[j]
     rec[row, REC_FORCES], rec[row, REC_FORCES + 1] = ws.u[0], ws.u[1]
-    rec[row, REC_FORCES + 2], rec[row, REC_FORCES + 3] = ws.d[0], ws.d[1]
+    for j in range(N_DISTURBANCES):
+        rec[row, REC_FORCES + 2 + j] = ws.d[j]
     for j in range(4 * n):
         rec[row, REC_WEIGHTS + j] = mem[Memory.WEIGHTS + j]
 
@@ -223,8 +246,8 @@ def loop(fns, comp, me, n_steps, h, substeps, x, vr_in, vr_x, cp, mp, ref, dist,
             return stop, k
         if k == n_steps:
             break
-        inputs[0], inputs[1], inputs[2], inputs[3] = ws.u[0], ws.u[1], ws.d[0], ws.d[1]
-        if fns.set_real(comp, vr_in.ctypes.data, 4, inputs.ctypes.data) != 0:
+        fill_inputs(inputs, ws.u, ws.d)
+        if fns.set_real(comp, vr_in.ctypes.data, N_INPUTS, inputs.ctypes.data) != 0:
             return Stop.fmu_error, k
         t = k * h
         if me:

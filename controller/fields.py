@@ -190,6 +190,12 @@ def _joints(path: str, v, f: Field) -> None:
         raise ValueError(f"{path}: expected [1], [2] or [1, 2], got {v!r}")
 
 
+def _direction(path: str, v, f: Field) -> None:
+    _numbers(2)(path, v, f)
+    if v[0] == 0 and v[1] == 0:
+        raise ValueError(f"{path}: [0, 0] has no direction")
+
+
 def _triples(path: str, v, f: Field) -> None:
     if not isinstance(v, list) or not v:
         raise ValueError(f"{path}: expected [[amplitude, omega, phase], ...], got {v!r}")
@@ -205,6 +211,7 @@ PAIR = Type("[number, number]", _numbers(2))
 NUMBERS = Type("list of numbers", _numbers(None))
 Q0 = Type('number, [number, number] or "auto"', _q0)
 JOINTS = Type("list of joints", _joints)
+DIRECTION = Type("[x, z], not both 0", _direction)
 TRIPLES = Type("rows [amplitude, omega, phase]", _triples)
 
 

@@ -171,9 +171,9 @@ class Signal(IntEnum):
 
 
 REC_MONITOR = len(Signal)
-REC_FORCES = REC_MONITOR + len(Monitor)  # u1, u2, d1, d2
-REC_WEIGHTS = REC_FORCES + 4
-FORCE_COLUMNS = ("u1", "u2", "d1", "d2")
+FORCE_COLUMNS = ("u1", "u2", "d1", "d2", "F_tip_x", "F_tip_z")
+REC_FORCES = REC_MONITOR + len(Monitor)
+REC_WEIGHTS = REC_FORCES + len(FORCE_COLUMNS)
 
 
 def record_columns(neurons: int) -> tuple[str, ...]:

@@ -19,9 +19,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 from crtube.fmu import loader
+from crtube.fmu.variables import FORCES, STATES
 
-STATES = ("theta1", "theta2", "omega1", "omega2")
-FORCES = ("tau1", "tau2", "d1", "d2")
 FMI_OK = 0
 
 _vp, _size, _double, _int = ctypes.c_void_p, ctypes.c_size_t, ctypes.c_double, ctypes.c_int
@@ -178,6 +177,6 @@ def fmpy_functions(fmu) -> FunctionTable:
 
 
 def input_references():
-    """Value references of the inputs (tau1, tau2, d1, d2) and states, as the loops take them."""
+    """Value references of the inputs (tau1, tau2, d1, d2, F_tip_x, F_tip_z) and states, as the loops take them."""
     vr = loader.value_references()
     return (np.array([vr[n] for n in FORCES], dtype=np.uint32), np.array([vr[n] for n in STATES], dtype=np.uint32))

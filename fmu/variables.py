@@ -29,6 +29,7 @@ UNITS = {
     "rad": {"rad": 1},
     "rad/s": {"rad": 1, "s": -1},
     "rad/s2": {"rad": 1, "s": -2},
+    "N": {"kg": 1, "m": 1, "s": -2},
     "N.m": {"kg": 1, "m": 2, "s": -2},
     "J": {"kg": 1, "m": 2, "s": -2},
 }
@@ -85,7 +86,7 @@ NON_NEGATIVE: dict[str, Any] = {"min": 0.0}
 
 
 STATES = ("theta1", "theta2", "omega1", "omega2")
-FORCES = ("tau1", "tau2", "d1", "d2")
+FORCES = ("tau1", "tau2", "d1", "d2", "F_tip_x", "F_tip_z")
 
 VARIABLES: tuple[Variable, ...] = (
     Variable("time", INDEPENDENT, "s", "Simulation time"),
@@ -127,6 +128,9 @@ VARIABLES: tuple[Variable, ...] = (
     Variable("max_step", TUNABLE, "s",
              "Co-simulation: largest RK4 sub-step; doStep takes ceil(h/max_step) equal sub-steps", 1e-5,
              **POSITIVE),
+    # Appended after the parameters so that every earlier value reference stays what it was.
+    Variable("F_tip_x", INPUT, "N", "External force on the tip of section 2, x (in the bending plane)", 0.0),
+    Variable("F_tip_z", INPUT, "N", "External force on the tip of section 2, z", 0.0),
     Variable("mounting", PARAMETER, None, "0 standing (gravity along -z), 1 hanging, 2 horizontal",
              0, integer=True, min=0, max=2),
 )

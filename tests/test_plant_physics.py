@@ -27,7 +27,8 @@ mpmath.mp.dps = 150
 
 @functools.cache
 def reference(mounting: int):
-    """(M, C, K) as mpmath functions of (th1, th2, om1, om2, *PARAM_NAMES), from kinematics and energies."""
+    """(M, C, K, J) as mpmath functions of (th1, th2, om1, om2, *PARAM_NAMES), from kinematics and
+    energies; J = d(x_tip, z_tip)/d(th), through which a tip force does its virtual work."""
     t1, t2, w1, w2 = sp.symbols("t1 t2 w1 w2", real=True)
     l1, l2, m1, m2, E, I, J1, J2, g, _b1, _b2 = sp.symbols(" ".join(PARAM_NAMES), real=True)  # damping: not in M, C, K
 
@@ -48,27 +49,27 @@ def reference(mounting: int):
     C = p.jacobian(q) * qd - sp.Matrix([sp.diff(T, x) for x in q])
     K = sp.Matrix([sp.diff(U, x) for x in q])
     args = (t1, t2, w1, w2, *sp.symbols(" ".join(PARAM_NAMES), real=True))
-    return sp.lambdify(args, (M, C, K), modules="mpmath")
+    return sp.lambdify(args, (M, C, K, P2.jacobian(q)), modules="mpmath")
 
 
 def reference_terms(mounting, th, om, params):
-    """M, C, K at a state; at an exact zero angle, the symmetric limit described above."""
+    """M, C, K, J at a state; at an exact zero angle, the symmetric limit described above."""
     f = reference(mounting)
     ps = [mpmath.mpf(params[k]) for k in PARAM_NAMES]
     shifts = [[mpmath.mpf(0)] if th[i] != 0 else [EXACT_ZERO_OFFSET, -EXACT_ZERO_OFFSET] for i in range(2)]
     terms = []
     for d1 in shifts[0]:
         for d2 in shifts[1]:
-            M, C, K = f(mpmath.mpf(th[0]) + d1, mpmath.mpf(th[1]) + d2, mpmath.mpf(om[0]), mpmath.mpf(om[1]), *ps)
-            terms.append((mpmath.matrix(M), mpmath.matrix(C), mpmath.matrix(K)))
+            M, C, K, J = f(mpmath.mpf(th[0]) + d1, mpmath.mpf(th[1]) + d2, mpmath.mpf(om[0]), mpmath.mpf(om[1]), *ps)
+            terms.append((mpmath.matrix(M), mpmath.matrix(C), mpmath.matrix(K), mpmath.matrix(J)))
     n = len(terms)
-    return tuple(sum((t[j] for t in terms[1:]), terms[0][j]) / n for j in range(3))
+    return tuple(sum((t[j] for t in terms[1:]), terms[0][j]) / n for j in range(4))
 
 
-def reference_acceleration(mounting, th, om, F, params):
-    M, C, K = reference_terms(mounting, th, om, params)
+def reference_acceleration(mounting, th, om, F, params, tip=(0.0, 0.0)):
+    M, C, K, J = reference_terms(mounting, th, om, params)
     D = mpmath.matrix([[params["b1"] * om[0]], [params["b2"] * om[1]]])
-    acc = mpmath.lu_solve(M, mpmath.matrix(F) - C - K - D)
+    acc = mpmath.lu_solve(M, mpmath.matrix(F) + J.T * mpmath.matrix(tip) - C - K - D)
     to_np = lambda m: np.array(m.tolist(), dtype=float).reshape(m.rows, m.cols)
     return to_np(acc).ravel(), to_np(M), to_np(C).ravel(), to_np(K).ravel()
 
@@ -77,8 +78,8 @@ def _ptr(a: np.ndarray):
     return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
 
 
-def fmu_acceleration(fmu, vr, th, om, F):
-    fmu.setReal([vr["tau1"], vr["tau2"]], list(F))
+def fmu_acceleration(fmu, vr, th, om, F, tip=(0.0, 0.0)):
+    fmu.setReal([vr["tau1"], vr["tau2"], vr["F_tip_x"], vr["F_tip_z"]], [*F, *tip])
     x, dx = np.array([*th, *om], dtype=float), np.zeros(4)
     fmu.setContinuousStates(_ptr(x), 4)
     fmu.getDerivatives(_ptr(dx), 4)
@@ -108,10 +109,12 @@ def test_accelerations_match_independent_derivation(case, plant, vr):
     for th in _states(rng):
         om = tuple(rng.uniform(-20, 20, 2))
         F = tuple(rng.uniform(-5, 5, 2))
-        ref, M, C, K = reference_acceleration(mounting, th, om, F, params)
-        got = fmu_acceleration(fmu, vr, th, om, F)
+        tip = tuple(rng.uniform(-1, 1, 2))  # tissue contact forces are 0.1-1 N
+        ref, M, C, K = reference_acceleration(mounting, th, om, F, params, tip)
+        got = fmu_acceleration(fmu, vr, th, om, F, tip)
+        lever = params["l1"] + params["l2"]  # |J| <= l1 + l2
         scale = np.abs(ref).max() + np.linalg.norm(np.linalg.inv(M), np.inf) * (
-            np.abs(F).max() + np.abs(C).max() + np.abs(K).max())
+            np.abs(F).max() + lever * np.abs(tip).max() + np.abs(C).max() + np.abs(K).max())
         err = np.abs(got - ref).max()
         worst = max(worst, err / scale)
         assert err <= 1e-10 * scale, f"theta={th}: |d acc| = {err:.3e} > 1e-10 * {scale:.3e}"
@@ -122,9 +125,34 @@ def test_exact_at_zero_where_naive_evaluation_fails(plant, vr):
     """The model must be exact at and near theta = 0 (naive float64 gives M11 = 0 at 1e-7)."""
     fmu = plant("ModelExchange")
     for th in [(0.0, 0.0), (1e-7, 1e-7), (1e-12, -1e-12)]:
-        ref, *_ = reference_acceleration(0, th, (0.3, -0.2), (0.1, 0.05), DEFAULTS)
-        got = fmu_acceleration(fmu, vr, th, (0.3, -0.2), (0.1, 0.05))
+        ref, *_ = reference_acceleration(0, th, (0.3, -0.2), (0.1, 0.05), DEFAULTS, (0.4, -0.3))
+        got = fmu_acceleration(fmu, vr, th, (0.3, -0.2), (0.1, 0.05), (0.4, -0.3))
         np.testing.assert_allclose(got, ref, rtol=1e-12, atol=0)
+
+
+def _tip(fmu, vr, th):
+    x = np.array([*th, 0.0, 0.0])
+    fmu.setContinuousStates(_ptr(x), 4)
+    return np.array(fmu.getReal([vr["x_tip"], vr["z_tip"]]))
+
+
+@pytest.mark.parametrize("case", sorted(PARAMETER_SETS))
+def test_tip_force_acts_through_the_fmus_own_kinematics(case, plant, vr):
+    """A tip force F gives the accelerations of the joint torques J^T F, with J the central finite
+    difference of the FMU's own x_tip, z_tip outputs: the FMU maps forces by the kinematics it reports."""
+    params, mounting = PARAMETER_SETS[case]
+    fmu = plant("ModelExchange", {**params, "mounting": mounting})
+    rng = np.random.default_rng(7)
+    step = 1e-6
+    for th in _states(rng):
+        J = np.column_stack([(_tip(fmu, vr, np.add(th, d)) - _tip(fmu, vr, np.subtract(th, d))) / (2 * step)
+                             for d in (np.array([step, 0.0]), np.array([0.0, step]))])
+        om, tau, tip = rng.uniform(-5, 5, 2), rng.uniform(-1, 1, 2), rng.uniform(-1, 1, 2)
+        got = fmu_acceleration(fmu, vr, th, om, tau, tip)
+        expected = fmu_acceleration(fmu, vr, th, om, tau + J.T @ tip)
+        np.testing.assert_allclose(got, expected, rtol=1e-7, atol=1e-7 * np.abs(expected).max(),
+                                   err_msg=f"theta={th}")
+    fmu.setReal([vr["F_tip_x"], vr["F_tip_z"]], [0.0, 0.0])
 
 
 def _me_rhs(fmu):
@@ -173,7 +201,7 @@ def test_linearised_frequencies(plant, vr):
     print(f"linearised frequencies at theta = 0: {f[0]:.4f} Hz, {f[1]:.3f} Hz")
     np.testing.assert_allclose(f, [5.355, 58.42], rtol=2e-4)
     # and against the independent derivation's M(0), dK/dtheta(0)
-    M, _, _ = reference_terms(0, (0.0, 0.0), (0.0, 0.0), {**DEFAULTS, "g": 0.0})
+    M, *_ = reference_terms(0, (0.0, 0.0), (0.0, 0.0), {**DEFAULTS, "g": 0.0})
     k = DEFAULTS["E"] * DEFAULTS["I"] / np.array([DEFAULTS["l1"], DEFAULTS["l2"]])
     Mf = np.array(M.tolist(), dtype=float)
     ref = np.sort(np.sqrt(np.linalg.eigvals(np.linalg.solve(Mf, np.diag(k))).real)) / (2 * np.pi)

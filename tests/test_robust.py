@@ -4,6 +4,8 @@ and mismatch where the paper's law leaves it, at a real controller rate, without
 from __future__ import annotations
 
 import itertools
+import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -94,3 +96,56 @@ def test_the_papers_law_with_a_disturbance_says_so_in_one_line():
     assert len(warnings) == 1 and "\n" not in warnings[0] and "robust" in warnings[0]
     assert paper_case(1).warnings() == []
     assert paper_case(1).with_overrides([*ROBUST, "sim.h=2e-3", "sim.record_every=2e-3"]).warnings()
+
+
+HEARTBEAT_ON_TIP = ['disturbances.components.heart.kind="tip_sine"', "disturbances.components.heart.frequency=1.2",
+                    "disturbances.components.heart.direction=[1.0, 0.5]", "sim.duration=2.0"]
+
+
+def test_a_tip_force_reaches_the_plant_through_every_master():
+    """The tip force is an FMU input: recorded as sent, identical on both sampled masters and
+    interfaces, and the continuous reference sees the same force."""
+    sc = paper_case(1).with_overrides([*HEARTBEAT_ON_TIP, "disturbances.components.heart.amplitude=0.5"])
+    fast = simulate(sc, duration=0.05).to_pandas()
+    t = fast.t.to_numpy()
+    force = 0.5 * np.sin(2 * np.pi * 1.2 * t)
+    np.testing.assert_allclose(fast.F_tip_x, force / np.hypot(1, 0.5), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(fast.F_tip_z, 0.5 * force / np.hypot(1, 0.5), rtol=0, atol=1e-15)
+    assert (fast.d1 == 0).all() and (fast.d2 == 0).all()
+    ref = simulate(sc, duration=0.05, method="fmpy").to_pandas()
+    cs = simulate(sc.with_overrides(['sim.interface="CoSimulation"']), duration=0.05).to_pandas()
+    for other in (ref, cs):
+        np.testing.assert_allclose(other.theta2, fast.theta2, rtol=0, atol=1e-13)
+    free = simulate(paper_case(1), duration=0.05).to_pandas()
+    assert np.abs(free.theta2 - fast.theta2).max() > 1e-6  # the force moved the robot
+    cont = simulate(sc, duration=0.05, method="continuous").to_pandas()
+    np.testing.assert_allclose(cont.F_tip_x, cont.t.map(lambda s: 0.5 * np.sin(2 * np.pi * 1.2 * s)) / np.hypot(1, 0.5),
+                               rtol=0, atol=1e-15)
+
+
+def test_robust_holds_a_physiological_tip_force_that_the_papers_law_does_not():
+    heart = [*HEARTBEAT_ON_TIP, "disturbances.components.heart.amplitude=0.3"]
+    proposed = simulate(paper_case(1).with_overrides([*heart, "sim.h=1e-4"]))
+    assert proposed.status in ("tube_violated", "diverged")
+    for h in (1e-4, 1e-3):
+        r = simulate(paper_case(1).with_overrides([*heart, *ROBUST, f"sim.h={h}"]))
+        assert r.status == "ok", (h, r.message)
+
+
+@pytest.mark.parametrize("setting,fragment", [
+    ("disturbances.components.heart.direction=[0, 0]", "direction: [0, 0] has no direction"),
+    ("disturbances.components.heart.joints=[1]", "heart.joints: unknown field for kind 'tip_sine'"),
+    ("disturbances.components.heart.direction=[1, nan]", "direction[1]: nan is not finite"),
+])
+def test_bad_tip_forces_are_refused_naming_the_field(setting, fragment):
+    with pytest.raises(ValueError, match=fragment.replace("[", r"\[").replace("]", r"\]")):
+        paper_case(1).with_overrides([*HEARTBEAT_ON_TIP, "disturbances.components.heart.amplitude=0.3", setting])
+
+
+def test_the_documented_tip_force_presets_are_valid_scenarios():
+    text = (Path(__file__).resolve().parents[1] / "docs" / "robustness.md").read_text()
+    block = text.split("## Tip forces")[1].split("```toml\n")[1].split("```")[0]
+    d = paper_case(1).to_dict()
+    d["disturbances"].update(tomllib.loads(block)["disturbances"])
+    sc = Scenario.from_dict(d)
+    assert {c["kind"] for c in sc.disturbances["components"].values()} == {"tip_sine"}

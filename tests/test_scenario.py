@@ -86,11 +86,14 @@ def test_every_field_refuses_a_value_of_the_wrong_type_naming_it():
             needed["components"] = [[0.1, 1.0, 0.0]] if kind == "multisine" else needed.get("components")
             d = {"reference": {k: v for k, v in {"kind": kind, **needed, f.name: bad}.items() if v is not None}}
         elif f.section.startswith("disturbances.components"):
-            d = {"disturbances": {"components": {"c": {**RESPIRATION, "kind": (f.kinds or ("sine",))[0],
-                                                       f.name: bad}}}}
-            if d["disturbances"]["components"]["c"]["kind"] == "step":
-                d["disturbances"]["components"]["c"].pop("frequency")
-                d["disturbances"]["components"]["c"].setdefault("time", 1.0)
+            kind = (f.kinds or ("sine",))[0]
+            c = {**RESPIRATION, "kind": kind, f.name: bad}
+            if kind in disturbances.STEPS:
+                c.pop("frequency")
+                c.setdefault("time", 1.0)
+            if kind in disturbances.ON_TIP:
+                c.pop("joints")
+            d = {"disturbances": {"components": {"c": c}}}
         else:
             d = {f.section: {f.name: bad}}
         message = refusal(d)

@@ -38,9 +38,12 @@ static RobotParams params_of(const PlantState *s) {
     return p;
 }
 
-static void forces_of(const PlantState *s, double F[2]) {
+/* The joint torques tau + d and the tip force (F_tip_x, F_tip_z). */
+static void forces_of(const PlantState *s, double F[2], double tip[2]) {
     F[0] = s->r[VR_tau1] + s->r[VR_d1];
     F[1] = s->r[VR_tau2] + s->r[VR_d2];
+    tip[0] = s->r[VR_F_tip_x];
+    tip[1] = s->r[VR_F_tip_z];
 }
 
 static void invalidate(PlantState *s) { s->derivatives_valid = s->outputs_valid = 0; }
@@ -59,10 +62,10 @@ static Status update_derivatives(FmuCore *c, const char *fn) {
     PlantState *s = state_of(c);
     if (s->derivatives_valid) return ST_OK;
     RobotParams p = params_of(s);
-    double *r = s->r, F[2], acc[2];
+    double *r = s->r, F[2], tip[2], acc[2];
     const double th[2] = {r[VR_theta1], r[VR_theta2]}, om[2] = {r[VR_omega1], r[VR_omega2]};
-    forces_of(s, F);
-    if (robot_acceleration(&p, th, om, F, acc) != 0 || !isfinite(acc[0]) || !isfinite(acc[1]))
+    forces_of(s, F, tip);
+    if (robot_acceleration(&p, th, om, F, tip, acc) != 0 || !isfinite(acc[0]) || !isfinite(acc[1]))
         return fmu_fail(c, "%s: accelerations not finite at theta1 = %.16g, theta2 = %.16g, omega1 = %.16g, "
                            "omega2 = %.16g", fn, th[0], th[1], om[0], om[1]);
     r[VR_der_theta1] = om[0];
@@ -312,11 +315,11 @@ Status model_do_step(FmuCore *c, double t0, double h, const char *fn) {
     if (!(ratio <= 1e9)) return fmu_fail(c, "%s: communicationStepSize/max_step = %g sub-steps is too many", fn, ratio);
     int n = (int)ceil(ratio * (1.0 - 1e-12));
     if (n < 1) n = 1;
-    double dt = h / n, x[4], F[2];
+    double dt = h / n, x[4], F[2], tip[2];
     for (int k = 0; k < 4; k++) x[k] = s->r[STATE_VR[k]];
-    forces_of(s, F);
+    forces_of(s, F, tip);
     RobotParams p = params_of(s);
-    int done = robot_rk4(&p, x, F, dt, n);
+    int done = robot_rk4(&p, x, F, tip, dt, n);
     for (int k = 0; k < 4; k++) s->r[STATE_VR[k]] = x[k];
     invalidate(s);
     if (done < n) {

@@ -143,10 +143,21 @@ void robot_stiffness(const RobotParams *p, const double th[2], double K[2]) {
     stiffness_from_kernels(p, th[0], th[1], &k1, &k2, K);
 }
 
-/* M, and the accelerations for generalised force F (F = NULL: none): the hot path of every step,
- * one kernel evaluation per joint serving M, C and K. Returns 0, or -1 if M is singular. */
+/* d(x_tip, z_tip)/d(th) from the kernels: x_tip and z_tip are the horizontal and vertical gravity
+ * levers of stiffness_from_kernels, so these are its G terms per unit mass. */
+static void jacobian_from_kernels(const RobotParams *p, double t2, const RobotKernel *k1, const RobotKernel *k2,
+                                  double J[4]) {
+    double l1 = p->l1, l2 = p->l2, u = t2 * k2->a, w = 1.0 - t2 * k2->b;
+    J[0] = l1 * k1->p + l2 * (-k1->s * u + k1->c * w);
+    J[1] = l2 * (k1->c * k2->p + k1->s * k2->q);
+    J[2] = l1 * k1->q - l2 * (k1->c * u + k1->s * w);
+    J[3] = l2 * (-k1->s * k2->p + k1->c * k2->q);
+}
+
+/* M, and the accelerations for generalised force F and tip force tip (NULL: none): the hot path of
+ * every step, one kernel evaluation per joint serving M, C, K and J. Returns 0, or -1 if M is singular. */
 static int dynamics(const RobotParams *p, const double th[2], const double om[2], const double F[2],
-                    double acc[2], double M[3]) {
+                    const double tip[2], double acc[2], double M[3]) {
     RobotKernel k1, k2;
     double dM[5], C[2], K[2];
     robot_kernel(th[0], &k1);
@@ -157,6 +168,13 @@ static int dynamics(const RobotParams *p, const double th[2], const double om[2]
     stiffness_from_kernels(p, th[0], th[1], &k1, &k2, K);
     double r0 = (F ? F[0] : 0.0) - C[0] - K[0] - p->b1 * om[0];
     double r1 = (F ? F[1] : 0.0) - C[1] - K[1] - p->b2 * om[1];
+    /* skipped when zero, so a run without tip force computes exactly what it did before these inputs */
+    if (tip && (tip[0] != 0.0 || tip[1] != 0.0)) {
+        double J[4];
+        jacobian_from_kernels(p, th[1], &k1, &k2, J);
+        r0 += J[0] * tip[0] + J[2] * tip[1];
+        r1 += J[1] * tip[0] + J[3] * tip[1];
+    }
     double det = M[0] * M[2] - M[1] * M[1];
     acc[0] = (M[2] * r0 - M[1] * r1) / det;
     acc[1] = (M[0] * r1 - M[1] * r0) / det;
@@ -164,13 +182,13 @@ static int dynamics(const RobotParams *p, const double th[2], const double om[2]
 }
 
 int robot_acceleration(const RobotParams *p, const double th[2], const double om[2],
-                       const double F[2], double acc[2]) {
+                       const double F[2], const double tip[2], double acc[2]) {
     double M[3];
-    return dynamics(p, th, om, F, acc, M);
+    return dynamics(p, th, om, F, tip, acc, M);
 }
 
 int robot_drift(const RobotParams *p, const double th[2], const double om[2], double f[2], double M[3]) {
-    return dynamics(p, th, om, NULL, f, M);
+    return dynamics(p, th, om, NULL, NULL, f, M);
 }
 
 void robot_tip(const RobotParams *p, const double th[2], double *x, double *z) {
@@ -180,6 +198,13 @@ void robot_tip(const RobotParams *p, const double th[2], double *x, double *z) {
     double u = th[1] * k2.a, w = 1.0 - th[1] * k2.b;
     *x = p->l1 * th[0] * k1.a + p->l2 * (k1.c * u + k1.s * w);
     *z = p->l1 * (1.0 - th[0] * k1.b) + p->l2 * (-k1.s * u + k1.c * w);
+}
+
+void robot_tip_jacobian(const RobotParams *p, const double th[2], double J[4]) {
+    RobotKernel k1, k2;
+    robot_kernel(th[0], &k1);
+    robot_kernel(th[1], &k2);
+    jacobian_from_kernels(p, th[1], &k1, &k2, J);
 }
 
 double robot_kinetic_energy(const RobotParams *p, const double th[2], const double om[2]) {
@@ -209,26 +234,27 @@ double robot_potential_energy(const RobotParams *p, const double th[2]) {
     return Ug + 0.5 * p->E * p->I * (t1 * t1 / l1 + t2 * t2 / l2);
 }
 
-static int rk4_derivative(const RobotParams *p, const double x[4], const double F[2], double dx[4]) {
+static int rk4_derivative(const RobotParams *p, const double x[4], const double F[2], const double tip[2],
+                          double dx[4]) {
     dx[0] = x[2];
     dx[1] = x[3];
-    return robot_acceleration(p, x, x + 2, F, dx + 2);
+    return robot_acceleration(p, x, x + 2, F, tip, dx + 2);
 }
 
 static int all_finite(const double x[4]) {
     return isfinite(x[0]) && isfinite(x[1]) && isfinite(x[2]) && isfinite(x[3]);
 }
 
-int robot_rk4(const RobotParams *p, double x[4], const double F[2], double dt, int n) {
+int robot_rk4(const RobotParams *p, double x[4], const double F[2], const double tip[2], double dt, int n) {
     double k1[4], k2[4], k3[4], k4[4], y[4], xn[4];
     for (int step = 0; step < n; step++) {
-        int bad = rk4_derivative(p, x, F, k1);
+        int bad = rk4_derivative(p, x, F, tip, k1);
         for (int i = 0; i < 4; i++) y[i] = x[i] + (dt / 2.0) * k1[i];
-        bad |= rk4_derivative(p, y, F, k2);
+        bad |= rk4_derivative(p, y, F, tip, k2);
         for (int i = 0; i < 4; i++) y[i] = x[i] + (dt / 2.0) * k2[i];
-        bad |= rk4_derivative(p, y, F, k3);
+        bad |= rk4_derivative(p, y, F, tip, k3);
         for (int i = 0; i < 4; i++) y[i] = x[i] + dt * k3[i];
-        bad |= rk4_derivative(p, y, F, k4);
+        bad |= rk4_derivative(p, y, F, tip, k4);
         for (int i = 0; i < 4; i++)
             xn[i] = x[i] + (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
         if (bad || !all_finite(xn)) return step;

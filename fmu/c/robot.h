@@ -39,9 +39,11 @@ void robot_coriolis(const RobotParams *p, const double th[2], const double om[2]
 /* Elastic plus gravity vector K(th) = dU/dth. */
 void robot_stiffness(const RobotParams *p, const double th[2], double K[2]);
 
-/* Accelerations for generalised force F = tau + d; returns 0, or -1 if M is singular. */
+/* Accelerations for generalised force F = tau + d on the joints and the force tip = (F_x, F_z)
+ * on the tip of section 2 (NULL: none), which acts through J^T tip with J = d(x_tip, z_tip)/d(th).
+ * Returns 0, or -1 if M is singular. */
 int robot_acceleration(const RobotParams *p, const double th[2], const double om[2],
-                       const double F[2], double acc[2]);
+                       const double F[2], const double tip[2], double acc[2]);
 
 /* The drift f = -M^-1 (C + K + D om) and M (entries M11, M12, M22), from one kernel evaluation:
  * what a model-based controller needs (controller/c/ctl_law.c, with its own parameters).
@@ -51,14 +53,18 @@ int robot_drift(const RobotParams *p, const double th[2], const double om[2], do
 /* Tip of section 2 in the x-z plane [m]. */
 void robot_tip(const RobotParams *p, const double th[2], double *x, double *z);
 
+/* Its Jacobian J = [dx/dth1, dx/dth2, dz/dth1, dz/dth2]: a tip force F does the virtual work of
+ * joint torques J^T F. */
+void robot_tip_jacobian(const RobotParams *p, const double th[2], double J[4]);
+
 double robot_kinetic_energy(const RobotParams *p, const double th[2], const double om[2]);
 
 /* Gravity plus elastic energy, zero at th = 0. */
 double robot_potential_energy(const RobotParams *p, const double th[2]);
 
-/* n classic RK4 steps of length dt on x = (th1, th2, om1, om2) with F held constant.
+/* n classic RK4 steps of length dt on x = (th1, th2, om1, om2) with F and tip held constant.
  * The arithmetic order is fixed (crtube's Python ModelExchange master repeats it exactly).
  * Returns the number of completed steps whose result is finite; x holds the last finite state. */
-int robot_rk4(const RobotParams *p, double x[4], const double F[2], double dt, int n);
+int robot_rk4(const RobotParams *p, double x[4], const double F[2], const double tip[2], double dt, int n);
 
 #endif
