@@ -127,8 +127,8 @@ FIELDS: tuple[Field, ...] = (
     Field(C, "smc_k", NUMBER, "1/s", 5.0, "pt_smc: linear term -smc_k s of the reaching law", ge=0),
     Field(C, "smc_phi", NUMBER, "rad/s", 0.01, "pt_smc: boundary layer, tanh(s/smc_phi) for sign(s)", gt=0),
     Field(C, "L_obs", NUMBER, "rad/s", 2000.0, "robust: bandwidth L of the disturbance observer", gt=0),
-    Field(C, "k_ph", NUMBER, "rad/s2", 2000.0, "robust: set-valued part of the implicit sliding step, as an "
-          "acceleration", ge=0),
+    Field(C, "k_ph", NUMBER, "rad/s2", 300.0, "robust: set-valued part of the implicit sliding step, as an "
+          "acceleration (docs/controller.md: why 300)", ge=0),
     *(_plant_field("plant", v) for v in variables.PLANT_PARAMETERS),
     *(Field("mismatch", k, NUMBER, "1", 1.0, "factor on plant." + " and plant.".join(names), gt=0)
       for k, names in MISMATCH_SCALES.items()),

@@ -17,7 +17,7 @@ DISTURBED = ["mismatch.E=0.98", "disturbances.sines=[[1, 0.05, 1.2, 0.0], [2, 0.
 
 def test_robust_defaults_are_its_own_and_proposed_keeps_the_papers():
     r, p = paper_case(1).with_overrides(ROBUST).controller, paper_case(1).controller
-    assert (r["delta"], r["mu_max"], r["L_obs"], r["k_ph"]) == (1000.0, 1000.0, 2000.0, 2000.0)
+    assert (r["delta"], r["mu_max"], r["L_obs"], r["k_ph"]) == (1000.0, 1000.0, 2000.0, 300.0)
     assert p["delta"] == 1.0
     # a value the user gives wins over the law's default
     assert paper_case(1).with_overrides([*ROBUST, "controller.delta=100", "controller.mu_max=100"]) \
@@ -32,8 +32,9 @@ def test_robust_keeps_the_papers_nominal_performance(case):
     for j in (1, 2):
         assert r[f"settling_time_{j}"] == pytest.approx(p[f"settling_time_{j}"], abs=2e-4)
     assert r["int_u2"] == pytest.approx(p["int_u2"], rel=0.01)
-    if case == 1:
-        assert r["max_abs_u"] <= p["max_abs_u"]
+    # case 3: the slope change at 8 s meets mu + gamma = 2000/s instead of the paper's 1001/s
+    # after Tp (docs/controller.md, "Why k_ph = 300")
+    assert r["max_abs_u"] <= p["max_abs_u"] * (1.25 if case == 3 else 1.0)
     print(f"case {case}: int_u2 {r['int_u2']:.3f} ({p['int_u2']:.3f}), max|u| {r['max_abs_u']:.3f} "
           f"({p['max_abs_u']:.3f})")
 
