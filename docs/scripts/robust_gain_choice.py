@@ -19,9 +19,9 @@ GAINS = (300.0, 2000.0)
 
 
 def holds(k_ph: float, h: float, frequency: float, amplitude: float, e_ratio: float) -> bool:
+    sines = f"[[1, {amplitude!r}, {frequency}, 0.0], [2, {amplitude!r}, {frequency}, 0.0]]"
     sc = paper_case(1).with_overrides(['controller.law="robust"', f"controller.k_ph={k_ph}", f"sim.h={h}",
-                                       f"mismatch.E={e_ratio}", f"disturbances.sines=[[1, {amplitude!r}, {frequency}, "
-                                       f"0.0], [2, {amplitude!r}, {frequency}, 0.0]]"])
+                                       f"mismatch.E={e_ratio}", f"disturbances.sines={sines}"])
     return simulate(sc).status == "ok"
 
 
@@ -46,8 +46,8 @@ def main() -> None:
         for h in (1e-4, 1e-3):
             by_e = [" · ".join(f"{largest_held(k, h, f, e):.3g}" for f in (0.25, 1.2)) for e in (1.0, 0.98)]
             cells.append(" / ".join(by_e) + " N·m")
-        print(f"| {k:g} | {peaks(['controller.law=\"robust\"', f'controller.k_ph={k}'])} | " + " | ".join(cells) + " |",
-              flush=True)
+        robust = ['controller.law="robust"', f"controller.k_ph={k}"]
+        print(f"| {k:g} | {peaks(robust)} | " + " | ".join(cells) + " |", flush=True)
     print(f"| paper's law (δ = 1) | {peaks([])} | | |")
 
 
