@@ -1,7 +1,7 @@
 """What a result depends on, as checksums: the run id and the provenance stored beside it.
 
-run_id = SHA-256 of the canonical resolved scenario (a user table's content, not its path),
-the FMU's content checksum and crtube's code checksum. An edited install therefore never
+run_id = SHA-256 of the canonical resolved scenario (a user table's or plant FMU's content, not
+its path), the built-in FMU's content checksum and crtube's code checksum. An edited install therefore never
 resumes into runs of another build. The noise seed derives from the run id.
 """
 
@@ -40,6 +40,9 @@ def scenario_key(scenario) -> dict:
         ref["path"] = Path(ref["path"]).name
         ref["sha256"] = hashlib.sha256(p.read_bytes()).hexdigest()
     d["reference"] = ref
+    if d["plant"].get("fmu"):
+        user = scenario.plant_fmu()
+        d["plant"] = {**d["plant"], "fmu": user.name, "fmu_sha256": user.checksum}
     d.pop("name", None)
     return d
 

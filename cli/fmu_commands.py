@@ -59,6 +59,32 @@ def simulate_cmd(stop_time: float, step: float, tau: tuple[float, float], every:
             index=False, float_format=lambda x: f"{x: .6f}"))
 
 
+def _mapping(items: tuple[str, ...]) -> dict:
+    out = {}
+    for item in items:
+        signal, sep, name = item.partition("=")
+        if not sep or not signal or not name:
+            raise ValueError(f"--map: expected SIGNAL=VARIABLE, got {item!r}")
+        out[signal.strip()] = name.strip()
+    return out
+
+
+@fmu.command("check")
+@click.argument("path", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--map", "mapping", multiple=True, metavar="SIGNAL=VARIABLE",
+              help="The FMU's variable for one of crtube's signals (theta1, ..., tau2, d1, d2, F_tip_x, F_tip_z, "
+                   "x_tip, z_tip); repeatable. A signal left out is the variable of its own name.")
+def check_cmd(path: Path, mapping: tuple[str, ...]) -> None:
+    """Whether an FMU can serve as crtube's plant (plant.fmu), and what the mapping resolves to.
+    Exits 2 when neither interface can."""
+    from crtube.controller.plant_map import check
+    with reported_errors():
+        answer = check(path, _mapping(mapping))
+        click.echo("\n".join(answer.lines()))
+        if not answer.usable:
+            raise ValueError(f"{path.name} cannot serve as a plant (see above)")
+
+
 def _scenario(case, law_name, settings):
     from crtube.controller import paper_case
     return scenario_args.apply(paper_case(int(case[-1])), law_name, settings)

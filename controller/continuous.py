@@ -40,12 +40,12 @@ def _law_at(t, y, cp, mp, ref, dist, mem, ws):
 
 
 @hot
-def rhs(fns, comp, t, y, dy, cp, mp, ref, dist, vr_in, mem, ws):
+def rhs(fns, comp, t, y, dy, cp, mp, ref, dist, vr_in, sel, mem, ws):
     """dy/dt of the closed loop; returns the FMU calls' combined status (0: all OK)."""
     _law_at(t, y, cp, mp, ref, dist, mem, ws)
     inputs = ws.inputs
-    engine.fill_inputs(inputs, ws.u, ws.d)
-    st = fns.set_real(comp, vr_in.ctypes.data, engine.N_INPUTS, inputs.ctypes.data) | fns.set_time(comp, t)
+    engine.fill_inputs(inputs, sel, False, ws.u, ws.d)
+    st = fns.set_real(comp, vr_in.ctypes.data, vr_in.shape[0], inputs.ctypes.data) | fns.set_time(comp, t)
     st |= fns.set_states(comp, ws.meas.ctypes.data, 4) | fns.get_derivatives(comp, dy.ctypes.data, 4)
     law.weight_rates(cp, ws.mon[Monitor.s1], ws.mon[Monitor.s2], ws.mon[Monitor.mu], ws.phi, mem, ws.rates)
     for j in range(Memory.WEIGHTS):
@@ -94,9 +94,9 @@ def integrate(prep: engine.Prepared, *, method: str = "LSODA", rtol: float = 1e-
     started = _time.perf_counter()
     fmu = plant.start("ModelExchange", prep.plant, prep.x0, prep.h / prep.substeps)
     fns = plant.library().functions
-    vr_in, _ = plant.input_references()
+    wires = plant.wiring()
     mem, ws = prep.memory(), engine.scratch(prep.neurons)
-    args = (prep.cp, prep.mp, prep.ref.arrays, prep.dist, vr_in, mem, ws)
+    args = (prep.cp, prep.mp, prep.ref.arrays, prep.dist, wires.vr_in, wires.sel, mem, ws)
     comp = fmu.component
     deadline = _time.monotonic() + budget
     calls = [0]
@@ -169,7 +169,7 @@ def _depth(rec: np.ndarray, cols: tuple[str, ...]) -> float:
 
 def _record(prep: engine.Prepared, t_all, Y, args) -> np.ndarray:
     """Rows like the sampled loop's: the law evaluated (without learning) at each output state."""
-    cp, mp, ref, dist, _, mem, ws = args
+    cp, mp, ref, dist, _, _, mem, ws = args
     rec = np.full((len(t_all), len(engine.record_columns(prep.neurons))), np.nan)
     for row, (t, y) in enumerate(zip(t_all, Y, strict=True)):
         y = np.ascontiguousarray(y)

@@ -39,6 +39,7 @@ class Prepared:
         self.cp = sc.controller_vector(self.ref)
         self.mp = sc.model_vector()
         self.plant = sc.plant_parameters()
+        self.plant_fmu = sc.plant_fmu()   # None: crtube's own plant
         sim = sc.sim
         self.h = float(sim["h"])
         self.n_steps = round(sim["duration"] / self.h)
@@ -90,13 +91,16 @@ class Scratch(NamedTuple):
     y: np.ndarray
     hist: np.ndarray        # the last delay + 1 true states, for the measurement delay
     timespec: np.ndarray    # the clock's struct timespec (two int64)
+    flags: np.ndarray       # fmi2CompletedIntegratorStep's two fmi2Boolean results
 
 
-def scratch(neurons: int, delay: int = 0) -> Scratch:
+def scratch(neurons: int, delay: int = 0, n_states: int = 4) -> Scratch:
+    """``n_states``: the plant FMU's continuous states (the RK4 stages' size)."""
     n = max(neurons, 1)
     v = np.zeros
     return Scratch(v(n), v(4 * n), v(len(Monitor)), v(2), v(2), v(2), v(2), v(N_DISTURBANCES), v(4),
-                   v(N_INPUTS), v(4), v(4), v(4), v(4), v(4), v((delay + 1, 4)), np.zeros(2, dtype=np.int64))
+                   v(N_INPUTS), v(n_states), v(n_states), v(n_states), v(n_states), v(n_states), v((delay + 1, 4)),
+                   np.zeros(2, dtype=np.int64), np.zeros(2, dtype=np.int32))
 
 
 @hot
@@ -137,11 +141,15 @@ def disturbance(t, dist, d):
 
 
 @hot
-def fill_inputs(inputs, u, d):
-    """The FMU's inputs in plant.input_references order: the torques u, then the disturbances d."""
-    inputs[0], inputs[1] = u[0], u[1]
-    for j in range(N_DISTURBANCES):
-        inputs[2 + j] = d[j]
+def fill_inputs(inputs, sel, fold, u, d):
+    """The values of the FMU's inputs: entry j is crtube's input sel[j] of (tau1, tau2, d1, d2,
+    F_tip_x, F_tip_z), with d1, d2 added to the torques when ``fold`` (a plant without them)."""
+    for j in range(sel.shape[0]):
+        s = sel[j]
+        if s < 2:
+            inputs[j] = u[s] + d[s] if fold else u[s]
+        else:
+            inputs[j] = d[s - 2]
 
 
 @hot
@@ -199,23 +207,27 @@ def beyond_limit(v):
 
 @hot
 def _rk4(fns, comp, t, dt, x, ws):
-    """One classical RK4 step of the ME plant from x at t, in place; returns a Stop code."""
+    """One classical RK4 step of the ME plant's n continuous states from x at t, in place;
+    returns a Stop code."""
     k1, k2, k3, k4, y = ws.k1, ws.k2, ws.k3, ws.k4, ws.y
+    n = x.shape[0]
     st = fns.set_time(comp, t)
-    st |= fns.set_states(comp, x.ctypes.data, 4) | fns.get_derivatives(comp, k1.ctypes.data, 4)
-    for j in range(4):
+    st |= fns.set_states(comp, x.ctypes.data, n) | fns.get_derivatives(comp, k1.ctypes.data, n)
+    for j in range(n):
         y[j] = x[j] + (dt / 2.0) * k1[j]
-    st |= fns.set_states(comp, y.ctypes.data, 4) | fns.get_derivatives(comp, k2.ctypes.data, 4)
-    for j in range(4):
+    st |= fns.set_time(comp, t + dt / 2.0)
+    st |= fns.set_states(comp, y.ctypes.data, n) | fns.get_derivatives(comp, k2.ctypes.data, n)
+    for j in range(n):
         y[j] = x[j] + (dt / 2.0) * k2[j]
-    st |= fns.set_states(comp, y.ctypes.data, 4) | fns.get_derivatives(comp, k3.ctypes.data, 4)
-    for j in range(4):
+    st |= fns.set_states(comp, y.ctypes.data, n) | fns.get_derivatives(comp, k3.ctypes.data, n)
+    for j in range(n):
         y[j] = x[j] + dt * k3[j]
-    st |= fns.set_states(comp, y.ctypes.data, 4) | fns.get_derivatives(comp, k4.ctypes.data, 4)
+    st |= fns.set_time(comp, t + dt)
+    st |= fns.set_states(comp, y.ctypes.data, n) | fns.get_derivatives(comp, k4.ctypes.data, n)
     if st != 0:
         # a stage state that left the limit is the loop diverging, not the FMU failing
         return Stop.state_diverged if beyond_limit(y) else Stop.fmu_error
-    for j in range(4):
+    for j in range(n):
         x[j] = x[j] + (dt / 6.0) * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
     return Stop.completed
 
@@ -228,10 +240,15 @@ def seconds(fns, ts):
 
 
 @hot_loop
-def loop(fns, comp, me, n_steps, h, substeps, x, vr_in, vr_x, cp, mp, ref, dist, mem, ws, judge, rec, rec_every,
-         budget):
+def loop(fns, comp, me, n_steps, h, substeps, x, xs, vr_in, sel, fold, vr_x, completed, cp, mp, ref, dist, mem, ws,
+         judge, rec, rec_every, budget):
     """The sampled-data loop: returns (Stop code, the step it stopped at). ``budget`` [s] of
-    wall time counts from here, after compilation: past it the loop stops with Stop.timeout."""
+    wall time counts from here, after compilation: past it the loop stops with Stop.timeout.
+
+    x is the measured (theta, omega), read from the FMU's variables vr_x after every step; xs
+    the ME plant's continuous states, which RK4 steps (the built-in plant's are x itself);
+    vr_in, sel, fold say which of crtube's inputs the FMU takes (fill_inputs); ``completed``
+    calls fmi2CompletedIntegratorStep after each RK4 step, for an FMU that needs it."""
     n = int(cp[Param.neurons])
     dt = h / substeps
     inputs = ws.inputs
@@ -246,17 +263,26 @@ def loop(fns, comp, me, n_steps, h, substeps, x, vr_in, vr_x, cp, mp, ref, dist,
             return stop, k
         if k == n_steps:
             break
-        fill_inputs(inputs, ws.u, ws.d)
-        if fns.set_real(comp, vr_in.ctypes.data, N_INPUTS, inputs.ctypes.data) != 0:
+        fill_inputs(inputs, sel, fold, ws.u, ws.d)
+        if fns.set_real(comp, vr_in.ctypes.data, vr_in.shape[0], inputs.ctypes.data) != 0:
             return Stop.fmu_error, k
         t = k * h
         if me:
             for sub in range(substeps):
-                stop = _rk4(fns, comp, t + sub * dt, dt, x, ws)
+                stop = _rk4(fns, comp, t + sub * dt, dt, xs, ws)
                 if stop != Stop.completed:
                     return stop, k
-                if beyond_limit(x):
+                if beyond_limit(xs):
                     return Stop.state_diverged, k + 1
+                if completed and fns.completed_integrator_step(comp, 1, ws.flags.ctypes.data,
+                                                               ws.flags.ctypes.data + 4) != 0:
+                    return Stop.fmu_error, k
+            # the FMU holds the last RK4 stage: give it the step's end before reading the measurement
+            if fns.set_time(comp, t + h) | fns.set_states(comp, xs.ctypes.data, xs.shape[0]) | \
+                    fns.get_real(comp, vr_x.ctypes.data, 4, x.ctypes.data) != 0:
+                return Stop.fmu_error, k
+            if beyond_limit(x):
+                return Stop.state_diverged, k + 1
         else:
             status = fns.do_step(comp, t, h, 1)
             if status == FMI_DISCARD:  # the FMU's own state stopped being finite inside the step

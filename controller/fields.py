@@ -196,6 +196,22 @@ def _direction(path: str, v, f: Field) -> None:
         raise ValueError(f"{path}: [0, 0] has no direction")
 
 
+def _names(path: str, v, f: Field) -> None:
+    table(path, v)
+    for key, name in v.items():
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"{path}.{key}: expected a variable name, got {name!r}")
+
+
+def _values(path: str, v, f: Field) -> None:
+    table(path, v)
+    for key, x in v.items():
+        if not isinstance(x, int | float):  # bool is an int: a Boolean parameter
+            raise ValueError(f"{path}.{key}: expected a number or true/false, got {x!r}")
+        if isinstance(x, float) and not math.isfinite(x):
+            raise ValueError(f"{path}.{key}: {x!r} is not finite")
+
+
 def _triples(path: str, v, f: Field) -> None:
     if not isinstance(v, list) or not v:
         raise ValueError(f"{path}: expected [[amplitude, omega, phase], ...], got {v!r}")
@@ -212,6 +228,8 @@ NUMBERS = Type("list of numbers", _numbers(None))
 Q0 = Type('number, [number, number] or "auto"', _q0)
 JOINTS = Type("list of joints", _joints)
 DIRECTION = Type("[x, z], not both 0", _direction)
+NAMES = Type("table of names", _names)
+VALUES = Type("table of values", _values)
 TRIPLES = Type("rows [amplitude, omega, phase]", _triples)
 
 

@@ -11,17 +11,23 @@ import atexit
 import ctypes
 import functools
 import hashlib
+import shutil
+import tempfile
 import threading
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from crtube.fmu import loader
 from crtube.fmu.variables import FORCES, STATES
 
+if TYPE_CHECKING:
+    from .plant_map import PlantFMU
+
 FMI_OK = 0
+FMI_ERROR = 3
 
 _vp, _size, _double, _int = ctypes.c_void_p, ctypes.c_size_t, ctypes.c_double, ctypes.c_int
 # The FMI 2.0 calls the compiled loops make; the fmpy path's callbacks use the same prototypes,
@@ -33,9 +39,11 @@ PROTOTYPES = {
     "get_derivatives": ctypes.CFUNCTYPE(_int, _vp, _vp, _size),
     "do_step": ctypes.CFUNCTYPE(_int, _vp, _double, _double, _int),
     "set_time": ctypes.CFUNCTYPE(_int, _vp, _double),
+    "completed_integrator_step": ctypes.CFUNCTYPE(_int, _vp, _int, _vp, _vp),
 }
 _FMI2_NAMES = {"set_real": "fmi2SetReal", "get_real": "fmi2GetReal", "set_states": "fmi2SetContinuousStates",
-               "get_derivatives": "fmi2GetDerivatives", "do_step": "fmi2DoStep", "set_time": "fmi2SetTime"}
+               "get_derivatives": "fmi2GetDerivatives", "do_step": "fmi2DoStep", "set_time": "fmi2SetTime",
+               "completed_integrator_step": "fmi2CompletedIntegratorStep"}
 
 
 # The loop's clock (for a run's time budget): libc's clock_gettime(clockid, timespec*); the loop
@@ -52,6 +60,7 @@ class FunctionTable(NamedTuple):
     get_derivatives: Any
     do_step: Any
     set_time: Any
+    completed_integrator_step: Any
     clock_gettime: Any
 
 
@@ -80,15 +89,51 @@ def builtin_checksum() -> str:
     return fmu_checksum(loader.fmu_path())
 
 
-def library() -> PlantLibrary:
-    """The built-in plant's binary, loaded once for the life of the process."""
-    key = builtin_checksum()
+@functools.cache
+def unzip_dir(path: str, checksum: str) -> Path:
+    """A user's FMU extracted once for this process (removed at exit); ``checksum`` keys the copy."""
+    import fmpy
+    target = Path(tempfile.mkdtemp(prefix="crtube-plant-"))
+    atexit.register(shutil.rmtree, target, True)
+    fmpy.extract(path, str(target))
+    return target
+
+
+def _binary(directory: Path, model_identifier: str, fmi_version: str) -> Path:
+    import fmpy
+    platform = fmpy.platform if fmi_version == "2.0" else fmpy.platform_tuple
+    path = directory / "binaries" / platform / (model_identifier + fmpy.sharedLibraryExtension)
+    if not path.exists():
+        raise ValueError(f"plant.fmu: it has no binary for this platform ({path.relative_to(directory)})")
+    return path
+
+
+def _refuse(*_args) -> int:
+    return FMI_ERROR
+
+
+def _bind(call: str, cdll: ctypes.CDLL):
+    """The binary's function for ``call``; one that a Co-Simulation-only binary lacks (the ME
+    calls) answers Error, and the loop never makes it."""
+    try:
+        return PROTOTYPES[call]((_FMI2_NAMES[call], cdll))
+    except AttributeError:
+        return PROTOTYPES[call](_refuse)
+
+
+def library(user: PlantFMU | None = None) -> PlantLibrary:
+    """The binary of the built-in plant, or of a user's FMI 2.0 plant, loaded once for the life
+    of the process."""
+    key = builtin_checksum() if user is None else user.checksum
     with _LOCK:
         lib = _LIBRARIES.get(key)
         if lib is None:
-            cdll = ctypes.CDLL(str(next((loader.unzip_dir() / "binaries").glob("*/ContinuumRobot.*"))))
-            functions = FunctionTable(**{k: PROTOTYPES[k]((_FMI2_NAMES[k], cdll)) for k in PROTOTYPES},
-                                      clock_gettime=_clock_gettime)
+            if user is None:
+                binary = next((loader.unzip_dir() / "binaries").glob("*/ContinuumRobot.*"))
+            else:
+                binary = _binary(unzip_dir(user.path, user.checksum), user.model_identifier, user.fmi_version)
+            cdll = ctypes.CDLL(str(binary))
+            functions = FunctionTable(**{k: _bind(k, cdll) for k in PROTOTYPES}, clock_gettime=_clock_gettime)
             lib = _LIBRARIES[key] = PlantLibrary(key, cdll, functions)
     return lib
 
@@ -136,6 +181,65 @@ def start(interface: str, plant: dict, x0, co_simulation_step: float):
     return fmu
 
 
+def start_user(user: PlantFMU, x0) -> tuple[Any, np.ndarray, np.ndarray]:
+    """This thread's fmpy instance of a user's plant FMU, initialised with its parameters and,
+    where it lets crtube set them, the initial (theta, omega); ready to step. Returns the instance,
+    the measured (theta, omega) it starts from and (ME) its continuous states."""
+    key = f"{user.interface}:{user.checksum}"
+    fmu = _PER_THREAD.by_interface.get(key)
+    fmi3 = user.fmi_version == "3.0"
+    if fmu is not None:
+        from fmpy.fmi1 import FMICallException
+        try:
+            fmu.reset()
+        except FMICallException:  # an FMU that cannot reset gets a new instance
+            fmu.freeInstance()
+            fmu = None
+    if fmu is None:
+        fmu = _instantiate_user(user)
+        _PER_THREAD.by_interface[key] = fmu
+        with _LOCK:
+            _ALL.append(fmu)
+    if fmi3:
+        fmu.enterInitializationMode(startTime=0.0)
+    else:
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+    setters = {"Real": fmu.setFloat64 if fmi3 else fmu.setReal, "Float64": getattr(fmu, "setFloat64", None),
+               "Integer": getattr(fmu, "setInteger", None), "Int32": getattr(fmu, "setInt32", None),
+               "Boolean": fmu.setBoolean}
+    for vr, type_name, value in user.parameters:
+        setters[type_name]([vr], [value])
+    measured = [user.vr[n] for n in STATES]
+    if user.settable_initial:
+        setters["Real"](measured, [float(v) for v in x0])
+    fmu.exitInitializationMode()
+    if user.interface == "ModelExchange":
+        # event mode after initialisation: settle its discrete states before continuous time
+        if fmi3:
+            while fmu.updateDiscreteStates()[0]:
+                pass
+        else:
+            while fmu.newDiscreteStates()[0]:
+                pass
+        fmu.enterContinuousTimeMode()
+    x = np.array((fmu.getFloat64 if fmi3 else fmu.getReal)(measured), dtype=float)
+    xs = np.zeros(user.n_states)
+    if user.n_states:
+        fmu.getContinuousStates(xs.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), user.n_states)
+    return fmu, x, xs
+
+
+def _instantiate_user(user: PlantFMU):
+    from fmpy import fmi2, fmi3
+    module, kind = (fmi3, "FMU3") if user.fmi_version == "3.0" else (fmi2, "FMU2")
+    cls = getattr(module, kind + ("Model" if user.interface == "ModelExchange" else "Slave"))
+    fmu = cls(guid=user.guid, unzipDirectory=str(unzip_dir(user.path, user.checksum)),
+              modelIdentifier=user.model_identifier, instanceName="crtube-plant")
+    fmu.instantiate()
+    return fmu
+
+
 def fmpy_functions(fmu) -> FunctionTable:
     """The same calls made through fmpy's Python API (the reference path): each is a ctypes
     callback with the FMI prototype, returning Error where fmpy raises."""
@@ -152,17 +256,24 @@ def fmpy_functions(fmu) -> FunctionTable:
             return FMI_OK
         return wrapper
 
+    fmi3 = hasattr(fmu, "setFloat64")
+    set_values, get_values = (fmu.setFloat64, fmu.getFloat64) if fmi3 else (fmu.setReal, fmu.getReal)
+    derivatives = getattr(fmu, "getContinuousStateDerivatives" if fmi3 else "getDerivatives", None)  # ME only
+
     def set_real(_c, vr, n, values):
-        fmu.setReal(list((ctypes.c_uint * n).from_address(vr)), list((ctypes.c_double * n).from_address(values)))
+        set_values(list((ctypes.c_uint * n).from_address(vr)), list((ctypes.c_double * n).from_address(values)))
 
     def get_real(_c, vr, n, values):
-        (ctypes.c_double * n).from_address(values)[:] = fmu.getReal(list((ctypes.c_uint * n).from_address(vr)))
+        (ctypes.c_double * n).from_address(values)[:] = get_values(list((ctypes.c_uint * n).from_address(vr)))
 
     def set_states(_c, x, n):
         fmu.setContinuousStates(ctypes.cast(x, P), n)
 
     def get_derivatives(_c, dx, n):
-        fmu.getDerivatives(ctypes.cast(dx, P), n)
+        derivatives(ctypes.cast(dx, P), n)
+
+    def completed_integrator_step(_c, no_prior, _enter_event_mode, _terminate):
+        fmu.completedIntegratorStep(noSetFMUStatePriorToCurrentPoint=bool(no_prior))
 
     def do_step(_c, t, h, no_prior):
         fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h,
@@ -172,11 +283,26 @@ def fmpy_functions(fmu) -> FunctionTable:
         fmu.setTime(t)
 
     calls = {"set_real": set_real, "get_real": get_real, "set_states": set_states,
-             "get_derivatives": get_derivatives, "do_step": do_step, "set_time": set_time}
+             "get_derivatives": get_derivatives, "do_step": do_step, "set_time": set_time,
+             "completed_integrator_step": completed_integrator_step}
     return FunctionTable(**{k: PROTOTYPES[k](guarded(f)) for k, f in calls.items()}, clock_gettime=_clock_gettime)
 
 
-def input_references():
-    """Value references of the inputs (tau1, tau2, d1, d2, F_tip_x, F_tip_z) and states, as the loops take them."""
-    vr = loader.value_references()
-    return (np.array([vr[n] for n in FORCES], dtype=np.uint32), np.array([vr[n] for n in STATES], dtype=np.uint32))
+class Wiring(NamedTuple):
+    """How the loops reach a plant FMU's variables (engine.loop's vr_in, sel, fold, vr_x, completed)."""
+    vr_in: np.ndarray       # the FMU inputs crtube writes, in crtube's order of FORCES
+    sel: np.ndarray         # for each, its index in FORCES
+    fold: bool              # no d1, d2 inputs: the disturbance torque joins tau
+    vr_x: np.ndarray        # the measured theta1, theta2, omega1, omega2
+    completed: bool         # call fmi2CompletedIntegratorStep after each step
+
+
+def wiring(user: PlantFMU | None = None) -> Wiring:
+    if user is None:
+        vr = loader.value_references()
+        return Wiring(np.array([vr[n] for n in FORCES], dtype=np.uint32), np.arange(len(FORCES)), False,
+                      np.array([vr[n] for n in STATES], dtype=np.uint32), False)
+    signals = user.input_signals()
+    return Wiring(np.array([user.vr[n] for n in signals], dtype=np.uint32),
+                  np.array([FORCES.index(n) for n in signals]), not user.has("d1"),
+                  np.array([user.vr[n] for n in STATES], dtype=np.uint32), user.completed_step_needed)

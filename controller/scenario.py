@@ -26,12 +26,15 @@ from typing import Any
 import numpy as np
 from crtube.fmu import variables
 
-from . import disturbances, law, nominal, references
+from . import disturbances, law, nominal, plant_map, references
 from .fields import (
     CHOICE,
+    FILE,
+    NAMES,
     NUMBER,
     PAIR,
     Q0,
+    VALUES,
     WHOLE,
     Field,
     SameAs,
@@ -130,6 +133,11 @@ FIELDS: tuple[Field, ...] = (
     Field(C, "k_ph", NUMBER, "rad/s2", 300.0, "robust: set-valued part of the implicit sliding step, as an "
           "acceleration (docs/controller.md: why 300)", ge=0),
     *(_plant_field("plant", v) for v in variables.PLANT_PARAMETERS),
+    Field("plant", "fmu", FILE, None, "", "a plant FMU of your own (FMI 2.0 or 3.0) instead of crtube's; a relative "
+          "path is the scenario's (campaign's) folder's; the fields above are then not taken"),
+    Field("plant", "map", NAMES, None, {}, "with plant.fmu: the FMU's variable for each of crtube's signals "
+          f"({', '.join(plant_map.SIGNALS)}); a signal left out is the variable of its own name"),
+    Field("plant", "parameters", VALUES, None, {}, "with plant.fmu: the FMU's own parameters, by name"),
     *(Field("mismatch", k, NUMBER, "1", 1.0, "factor on plant." + " and plant.".join(names), gt=0)
       for k, names in MISMATCH_SCALES.items()),
     *(_plant_field("model", v) for v in variables.PLANT_PARAMETERS),
@@ -165,6 +173,7 @@ del C, D, S
 SECTIONS = ("reference", "controller", "plant", "mismatch", "model", "disturbances", "initial", "sim")
 # these hold every field, at its default unless given; the others only what was given
 RESOLVED = ("controller", "disturbances", "initial", "sim")
+PLANT_FMU_KEYS = ("fmu", "map", "parameters")  # the plant section's fields that are not crtube's own plant's
 BY_SECTION = index(FIELDS)  # section -> name -> Field
 
 
@@ -307,6 +316,7 @@ class Scenario:
         for section in SECTIONS[1:]:
             check_fields(section, table(section, getattr(self, section)), BY_SECTION[section],
                          complete=section in RESOLVED)
+        self._check_plant_fmu()
         c, sim = self.controller, self.sim
         h = sim["h"]
         if not h < c["Tp"]:
@@ -409,15 +419,56 @@ class Scenario:
         yr, _, _ = ref(0.0)
         return np.array(self.initial["theta"], dtype=float) - yr
 
+    def _own_plant(self) -> dict:
+        """The given values of crtube's own plant's parameters (not plant.fmu, map, parameters)."""
+        return {k: v for k, v in self.plant.items() if k not in PLANT_FMU_KEYS}
+
     def plant_parameters(self) -> dict:
-        p = {**nominal.DEFAULTS, **self.plant}
+        p = {**nominal.DEFAULTS, **self._own_plant()}
         for key, factor in self.mismatch.items():
             for name in MISMATCH_SCALES[key]:
                 p[name] = p[name] * factor
         return p
 
     def model_parameters(self) -> dict:
-        return {**nominal.DEFAULTS, **self.plant, **self.model}
+        return {**nominal.DEFAULTS, **self._own_plant(), **self.model}
+
+    def plant_fmu(self) -> plant_map.PlantFMU | None:
+        """The user's plant FMU (plant.fmu) resolved against its model description, or None for
+        crtube's own."""
+        if not self.plant.get("fmu"):
+            return None
+        return plant_map.resolve(self.plant["fmu"], self.base_dir, self.plant.get("map", {}),
+                                 self.plant.get("parameters", {}), self.sim["interface"])
+
+    def _check_plant_fmu(self) -> None:
+        """What a user's plant FMU cannot take, refused naming the field."""
+        if not self.plant.get("fmu"):
+            for key in PLANT_FMU_KEYS[1:]:
+                if self.plant.get(key):
+                    raise ValueError(f"plant.{key}: only with plant.fmu (crtube's own plant takes plant.l1, ...)")
+            return
+        own = sorted(self._own_plant())
+        if own:
+            raise ValueError(f"plant.{own[0]}: sets crtube's own plant, which plant.fmu replaces; set the FMU's "
+                             "parameters in plant.parameters (and the law's model in model.*)")
+        scaled = sorted(k for k, v in self.mismatch.items() if v != 1.0)
+        if scaled:
+            raise ValueError(f"mismatch.{scaled[0]}: scales crtube's own plant; with plant.fmu set the FMU's "
+                             "parameters in plant.parameters")
+        user = self.plant_fmu()
+        assert user is not None
+        method = self.sim["method"]
+        if method == "continuous":
+            raise ValueError(f"sim.method: the continuous path runs crtube's own plant only; {user.name} runs "
+                             'on "fast" or "fmpy"')
+        if method == "fast" and user.fmi_version != "2.0":
+            raise ValueError(f'sim.method: the fast path runs FMI 2.0 plants; {user.name} is FMI {user.fmi_version}: '
+                             'use sim.method = "fmpy"')
+        tips = sorted(n for n, c in self.disturbances["components"].items() if c["kind"] in disturbances.ON_TIP)
+        if tips and not user.has("F_tip_x"):
+            raise ValueError(f"disturbances.components.{tips[0]}: a tip force needs the plant's F_tip_x, F_tip_z "
+                             f"inputs, which {user.name} does not have (plant.map)")
 
     def model_vector(self) -> np.ndarray:
         """The controller's nominal model parameters in the layout ``ModelParam``."""

@@ -176,7 +176,8 @@ The reference y_r(t) that both joints follow; `kind` chooses its shape and the f
     "controller": """\
 The control law and its settings ([the controller](controller.md)). A field whose default differs by
 `controller.law` shows each law's.""",
-    "plant": "The true plant: the [plant FMU](fmu.md)'s parameters, with the FMU's own bounds.",
+    "plant": "The true plant: the [plant FMU](fmu.md)'s parameters, with the FMU's own bounds, or a plant FMU "
+             "of your own (`fmu`, `map`, `parameters`: [plant-fmu.md](plant-fmu.md)).",
     "mismatch": "Factors on the plant's parameters; the controller's nominal model keeps the unscaled values.",
     "model": """\
 The controller's nominal model: the same parameters as `plant`, by default the plant's values

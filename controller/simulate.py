@@ -11,7 +11,11 @@ import pandas as pd
 from . import engine, metrics, plant
 from .result import Result
 from .scenario import METHODS, Scenario
-from .status import Stop, classify
+from .status import Status, Stop, classify
+
+# A plant FMU's measured start may differ from initial.* by rounding (a rod's section angle is the
+# sum of its joints'), not by more.
+START_TOLERANCE = 1e-12
 
 
 def simulate(scenario: Scenario | dict, *, method: str | None = None, duration: float | None = None,
@@ -42,14 +46,23 @@ def run(prep: engine.Prepared, method: str, timeout: float | None = None) -> Res
         from .continuous import integrate
         return integrate(prep, budget=budget)
     started = _time.perf_counter()
-    fmu = plant.start(prep.interface, prep.plant, prep.x0, prep.h / prep.substeps)
-    fns = plant.library().functions if method == "fast" else plant.fmpy_functions(fmu)
-    vr_in, vr_x = plant.input_references()
+    user = prep.plant_fmu
+    if user is None:
+        fmu = plant.start(prep.interface, prep.plant, prep.x0, prep.h / prep.substeps)
+        x = prep.x0.copy()
+        xs = x  # the built-in plant's continuous states are the measurement itself
+    else:
+        fmu, x, xs = plant.start_user(user, prep.x0)
+        if not np.all(np.abs(x - prep.x0) <= START_TOLERANCE * np.maximum(1.0, np.abs(prep.x0))):
+            return _refused_start(prep, user, x, method, _time.perf_counter() - started)
+    fns = plant.library(user).functions if method == "fast" else plant.fmpy_functions(fmu)
+    wires = plant.wiring(user)
     rec, judge, mem = prep.record(), prep.judge(), prep.memory()
-    x = prep.x0.copy()
     stop, k_stop = engine.loop(fns, fmu.component, prep.interface == "ModelExchange", prep.n_steps, prep.h,
-                               prep.substeps, x, vr_in, vr_x, prep.cp, prep.mp, prep.ref.arrays, prep.dist, mem,
-                               engine.scratch(prep.neurons, prep.dist.delay), judge, rec, prep.rec_every, budget)
+                               prep.substeps, x, xs, wires.vr_in, wires.sel, wires.fold, wires.vr_x, wires.completed,
+                               prep.cp, prep.mp, prep.ref.arrays, prep.dist, mem,
+                               engine.scratch(prep.neurons, prep.dist.delay, len(xs)), judge, rec, prep.rec_every,
+                               budget)
     wall = _time.perf_counter() - started
     t_last = k_stop * prep.h
     m = metrics.finalize(judge.acc, prep.h, t_last, prep.e0)
@@ -63,3 +76,14 @@ def run(prep: engine.Prepared, method: str, timeout: float | None = None) -> Res
     m["t_reached"] = t_last
     m["wall_time"] = wall
     return Result(df, status, message, prep.scenario, m, method)
+
+
+def _refused_start(prep: engine.Prepared, user, x, method: str, wall: float) -> Result:
+    """A user's FMU that starts elsewhere than initial.* (it gives crtube no start value to set):
+    a failed run, as the tube and the metrics are built around initial.*."""
+    m = metrics.not_reached()
+    m["t_reached"], m["wall_time"] = 0.0, wall
+    message = (f"initial: {user.name} starts at theta = ({x[0]:.6g}, {x[1]:.6g}), omega = ({x[2]:.6g}, {x[3]:.6g}), "
+               "not at initial.theta, initial.omega, and declares no start values crtube could set")
+    return Result(pd.DataFrame(columns=engine.record_columns(prep.neurons)), Status.failed, message, prep.scenario,
+                  m, method)
