@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 from scipy.integrate import solve_ivp
 
-from . import engine, law, plant, references
+from . import engine, law, plant, plugins, references
 from .jit import hot
 from .layouts import Law, Memory, Monitor, Param
 from .result import Result
@@ -91,6 +91,8 @@ def integrate(prep: engine.Prepared, *, method: str = "LSODA", rtol: float = 1e-
               budget: float = math.inf) -> Result:
     """``simulate_continuous`` of a resolved scenario, within ``budget`` seconds of wall time."""
     sc = prep.scenario
+    if int(prep.cp[Param.law]) == Law.external:
+        raise ValueError(plugins.continuous_refused(sc.controller["law"]))
     started = _time.perf_counter()
     fmu = plant.start("ModelExchange", prep.plant, prep.x0, prep.h / prep.substeps)
     fns = plant.library().functions

@@ -14,9 +14,20 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import law, metrics, references
+from . import law, metrics, plugins, references
 from .jit import hot, hot_loop
-from .layouts import REC_FORCES, REC_MONITOR, REC_WEIGHTS, Memory, Monitor, Param, Signal, memory_size, record_columns
+from .layouts import (
+    REC_FORCES,
+    REC_MONITOR,
+    REC_WEIGHTS,
+    Law,
+    Memory,
+    Monitor,
+    Param,
+    Signal,
+    memory_size,
+    record_columns,
+)
 from .scenario import Scenario
 from .status import DIVERGENCE_LIMIT, Stop
 
@@ -55,7 +66,8 @@ class Prepared:
                      metrics.steady_window_start(t_end))
 
     def memory(self) -> np.ndarray:
-        return np.zeros(memory_size(self.neurons))
+        name = self.scenario.controller["law"]
+        return np.zeros(plugins.load(name).cls.state_size if plugins.is_plugin(name) else memory_size(self.neurons))
 
     def record(self) -> np.ndarray:
         return np.full((self.n_steps // self.rec_every + 1, len(record_columns(self.neurons))), np.nan)
@@ -123,9 +135,10 @@ def disturbance(t, dist, d):
 
 
 @hot
-def controller_side(k, h, x, cp, mp, ref, dist, mem, ws, judge):
+def controller_side(k, h, x, cp, mp, ref, dist, mem, ext, ws, judge):
     """Reference, measurement, control, saturation, disturbance and metrics at t_k = k h.
-    Returns Stop.torque_not_finite when u is not finite (nothing is sent to the plant then)."""
+    Returns Stop.torque_not_finite when u is not finite (nothing is sent to the plant then), or
+    Stop.law_failed when a plug-in law (``ext``, plugins.External) returns nonzero."""
     t = k * h
     references.evaluate_at(ref, t, ws.yr, ws.dyr, ws.ddyr)
     # the measurement is the state `delay` samples ago, plus noise on its own time base
@@ -139,8 +152,13 @@ def controller_side(k, h, x, cp, mp, ref, dist, mem, ws, judge):
     for i in range(2):
         th[i] = hist[old, i] + _interp(dist.theta, dist.meas_dt, t, i)
         om[i] = hist[old, 2 + i] + _interp(dist.omega, dist.meas_dt, t, i)
-    u1, u2 = law.control(cp, mp, h, t, th, om, ws.yr, ws.dyr, ws.ddyr, mem, ws.phi, ws.rates, ws.mon, True,
-                         dist.u_max)
+    if int(cp[Param.law]) == Law.external:
+        if plugins.control(ext, cp, mp, h, t, ws.meas, ws.yr, ws.dyr, ws.ddyr, mem, ws.u, ws.mon, dist.u_max) != 0:
+            return Stop.law_failed
+        u1, u2 = ws.u[0], ws.u[1]
+    else:
+        u1, u2 = law.control(cp, mp, h, t, th, om, ws.yr, ws.dyr, ws.ddyr, mem, ws.phi, ws.rates, ws.mon, True,
+                             dist.u_max)
     if not (math.isfinite(u1) and math.isfinite(u2)):
         return Stop.torque_not_finite
     ws.u[0], ws.u[1] = u1, u2
@@ -205,10 +223,11 @@ def seconds(fns, ts):
 
 
 @hot_loop
-def loop(fns, comp, me, n_steps, h, substeps, x, vr_in, vr_x, cp, mp, ref, dist, mem, ws, judge, rec, rec_every,
-         budget):
+def loop(fns, comp, me, n_steps, h, substeps, x, vr_in, vr_x, cp, mp, ref, dist, mem, ext, ws, judge, rec,
+         rec_every, budget):
     """The sampled-data loop: returns (Stop code, the step it stopped at). ``budget`` [s] of
-    wall time counts from here, after compilation: past it the loop stops with Stop.timeout."""
+    wall time counts from here, after compilation: past it the loop stops with Stop.timeout.
+    ``ext`` (plugins.External) is the plug-in law the loop calls when cp's law is Law.external."""
     n = int(cp[Param.neurons])
     dt = h / substeps
     inputs = ws.inputs
@@ -216,7 +235,7 @@ def loop(fns, comp, me, n_steps, h, substeps, x, vr_in, vr_x, cp, mp, ref, dist,
     for k in range(n_steps + 1):
         if k % CLOCK_EVERY == CLOCK_EVERY - 1 and seconds(fns, ws.timespec) > deadline:
             return Stop.timeout, k
-        stop = controller_side(k, h, x, cp, mp, ref, dist, mem, ws, judge)
+        stop = controller_side(k, h, x, cp, mp, ref, dist, mem, ext, ws, judge)
         if k % rec_every == 0:
             record_row(rec, k // rec_every, k * h, x, ws, mem, n)
         if stop != Stop.completed:

@@ -144,6 +144,11 @@ def _text(path: str, v, f: Field) -> None:
         raise ValueError(f"{path}: expected a file name, got {v!r}")
 
 
+def _number_table(path: str, v, f: Field) -> None:
+    for k, x in table(path, v).items():
+        _number(f"{path}.{k}", x, f)
+
+
 def _numbers(n: int | None) -> Callable[[str, Any, Field], None]:
     def check(path: str, v, f: Field) -> None:
         if not isinstance(v, list) or (n is not None and len(v) != n):
@@ -203,6 +208,7 @@ CHOICE = Type("text", _choice)
 FILE = Type("file name", _text)
 PAIR = Type("[number, number]", _numbers(2))
 NUMBERS = Type("list of numbers", _numbers(None))
+NUMBER_TABLE = Type("table of numbers", _number_table)
 Q0 = Type('number, [number, number] or "auto"', _q0)
 JOINTS = Type("list of joints", _joints)
 TRIPLES = Type("rows [amplitude, omega, phase]", _triples)

@@ -17,7 +17,7 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
-from . import fmu_native
+from . import fmu_native, plugins
 from .scenario import Scenario
 
 MODEL_IDENTIFIER = fmu_native.MODEL_IDENTIFIER
@@ -37,6 +37,9 @@ def export_controller(out_dir: str | Path, scenario: Scenario, *, fmi_version: i
                       python: bool = False) -> Path:
     """Write ``out_dir/CrtubeController.fmu`` for ``scenario``'s controller and return its path:
     the native FMU (FMI ``fmi_version``), or with ``python`` the pythonfmu one (FMI 2.0 only)."""
+    if plugins.is_plugin(scenario.controller["law"]):
+        raise ValueError(f"controller.law: the controller FMU holds the built-in laws only, not plug-in law "
+                         f"{scenario.controller['law']!r}")
     if not python:
         return fmu_native.export(out_dir, scenario, fmi_version)
     if fmi_version != 2:

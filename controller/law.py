@@ -14,7 +14,7 @@ from . import nominal
 from .jit import hot
 from .layouts import Boundary, Law, Memory, Monitor, Param
 
-LAWS = {law.name: law for law in Law}
+LAWS = {law.name: law for law in Law if law != Law.external}  # the built-in laws, by their scenario names
 BOUNDARIES = {b.name: b for b in Boundary}
 PARAMS = tuple(Param.__members__)
 MONITOR = tuple(Monitor.__members__)
@@ -152,9 +152,9 @@ def implicit_feedback(sv, r, z, dz, mu, dmu, gamma, k_ph, h):
 
 
 @hot
-def _joint(cp, i, t, law, e, de, mu, dmu, f, ddyr, mon, h):
-    """Boundary, transformation and sliding variable of joint i: returns (s, r, v/r), where v/r
-    is the model-based part of the law without the RL term."""
+def tube_monitor(cp, i, t, e, mon):
+    """The tube of joint i at t and where the error e sits in it, into ``mon`` (e, b_lo, b_hi, eps,
+    violated): what the metrics judge, for every law. Returns bounds()'s values."""
     b_lo, b_hi, db_lo, ddb_lo, w, dw, ddw = bounds(cp, i, t)
     eps_raw = (e - b_lo) / w
     mon[Monitor.e1 + i] = e
@@ -162,6 +162,14 @@ def _joint(cp, i, t, law, e, de, mu, dmu, f, ddyr, mon, h):
     mon[Monitor.b_hi1 + 2 * i] = b_hi
     mon[Monitor.eps1 + i] = eps_raw
     mon[Monitor.violated1 + i] = 0.0 if 0.0 < eps_raw < 1.0 else 1.0
+    return b_lo, b_hi, db_lo, ddb_lo, w, dw, ddw
+
+
+@hot
+def _joint(cp, i, t, law, e, de, mu, dmu, f, ddyr, mon, h):
+    """Boundary, transformation and sliding variable of joint i: returns (s, r, v/r), where v/r
+    is the model-based part of the law without the RL term."""
+    b_lo, _, db_lo, ddb_lo, w, dw, ddw = tube_monitor(cp, i, t, e, mon)
     if law == Law.no_tube:
         z, dz, r, dr, dom = e, de, 1.0, 0.0, 0.0
     else:

@@ -19,6 +19,7 @@ class Law(IntEnum):
     computed_torque_pd = 4
     pt_smc = 5
     robust = 6  # the paper's structure with a disturbance observer and an implicit sliding step
+    external = 7  # a plug-in law from another package, called through its C function (controller/plugins.py)
 
 
 class Boundary(IntEnum):

@@ -14,18 +14,20 @@ UNITS = {"t": "s", "yr1": "rad", "yr2": "rad", "dyr1": "rad/s", "dyr2": "rad/s",
          "omega1": "rad/s", "omega2": "rad/s", "e1": "rad", "e2": "rad", "b_lo1": "rad", "b_hi1": "rad",
          "b_lo2": "rad", "b_hi2": "rad", "eps1": "1", "eps2": "1", "z1": "1", "z2": "1", "s1": "1/s", "s2": "1/s",
          "mu": "1/s", "violated1": "1", "violated2": "1", "u1": "N.m", "u2": "N.m", "d1": "N.m", "d2": "N.m"}
+BUILT_IN = "built-in"  # law_path of a built-in law; a plug-in law's is "cfunc" (compiled) or "python" (slow)
 
 
 class Result:
     """Time series (decimated by ``sim.record_every``), a ``Status`` with a one-line ``message``,
     the resolved ``scenario``, ``metrics()`` computed on every control step, and (continuous
-    path) the integrator's statistics in ``solver``."""
+    path) the integrator's statistics in ``solver``; ``law_path`` says how the law ran."""
 
     def __init__(self, series: pd.DataFrame, status: Status | str, message: str, scenario, metrics: dict,
-                 method: str, solver: dict | None = None):
+                 method: str, solver: dict | None = None, law_path: str = BUILT_IN):
         self.series, self.status, self.message = series, Status(status), message
         self.scenario, self._metrics, self.method = scenario, metrics, method
         self.solver = dict(solver or {})
+        self.law_path = law_path
 
     @property
     def time(self) -> np.ndarray:
@@ -53,7 +55,7 @@ class Result:
                 b"crtube.status": self.status.encode(), b"crtube.message": self.message.encode(),
                 b"crtube.scenario": json.dumps(self.scenario.to_dict()).encode(),
                 b"crtube.metrics": json.dumps(self._metrics).encode(), b"crtube.method": self.method.encode(),
-                b"crtube.solver": json.dumps(self.solver).encode(),
+                b"crtube.solver": json.dumps(self.solver).encode(), b"crtube.law_path": self.law_path.encode(),
                 b"crtube.base_dir": json.dumps(self.scenario.base_dir).encode()}
         # dictionary encoding finds nothing to share in float signals and cost most of a 1 kHz
         # run's time (30 of 51 ms for 10 s at 1 ms records; benchmarks/campaign_throughput.py)
@@ -70,7 +72,7 @@ class Result:
                                 base_dir=json.loads(meta.get(b"crtube.base_dir", b"null")))
         return cls(table.to_pandas(), meta[b"crtube.status"].decode(), meta[b"crtube.message"].decode(), sc,
                    json.loads(meta[b"crtube.metrics"]), meta[b"crtube.method"].decode(),
-                   json.loads(meta.get(b"crtube.solver", b"{}")))
+                   json.loads(meta.get(b"crtube.solver", b"{}")), meta.get(b"crtube.law_path", BUILT_IN.encode()).decode())
 
     @staticmethod
     def units(path) -> dict:

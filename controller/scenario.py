@@ -26,10 +26,11 @@ from typing import Any
 import numpy as np
 from crtube.fmu import variables
 
-from . import disturbances, law, nominal, references
+from . import disturbances, law, nominal, plugins, references
 from .fields import (
     CHOICE,
     NUMBER,
+    NUMBER_TABLE,
     PAIR,
     Q0,
     WHOLE,
@@ -44,7 +45,7 @@ from .fields import (
     rows,
     table,
 )
-from .layouts import Param, record_columns
+from .layouts import Law, Param, record_columns
 
 METHODS = ("fast", "fmpy", "continuous")
 INTERFACES = ("ModelExchange", "CoSimulation")
@@ -73,6 +74,15 @@ COMPONENTS = Type("tables by name", _components)
 _COMPONENT_FIELDS = {f.name: f for f in disturbances.COMPONENT_FIELDS}
 
 
+def _law(path: str, value, f: Field) -> None:
+    """A built-in law's name or a registered plug-in law's (controller/plugins.py)."""
+    if not (value in (f.choices or ()) or plugins.is_plugin(value)):
+        raise ValueError(f"{path}: {value!r} is not a known law (known: {', '.join([*law.LAWS, *plugins.names()])})")
+
+
+LAW = Type("text", _law)
+
+
 def _plant_field(section: str, v: variables.Variable) -> Field:
     default: Any = (int(v.start or 0) if v.integer else float(v.start or 0.0)) if section == "plant" \
         else SameAs(f"plant.{v.name}")
@@ -89,8 +99,11 @@ def _fmu_bounds(v: variables.Variable) -> str:
 C, D, S = "controller", "disturbances", "sim"
 FIELDS: tuple[Field, ...] = (
     *references.FIELDS,
-    Field(C, "law", CHOICE, None, "proposed", "control law: the paper's, an ablation or a baseline",
-          choices=tuple(law.LAWS)),
+    Field(C, "law", LAW, None, "proposed", "control law: the paper's, an ablation, a baseline or a plug-in law "
+          "([extending](extending.md))", choices=tuple(law.LAWS),
+          bounds_doc="one of " + ", ".join(f'"{name}"' for name in law.LAWS) + ", or a plug-in law's registered name"),
+    Field(C, "params", NUMBER_TABLE, None, {}, "a plug-in law's own parameters by name (the law's defaults for "
+          "those left out); empty for the built-in laws"),
     Field(C, "boundary", CHOICE, None, "tube", "the paper's monotone tube or a classic funnel",
           choices=tuple(law.BOUNDARIES)),
     Field(C, "Tp", NUMBER, "s", 0.25, "prescribed time: mu = sigma/(Tp - t) before it, delta after", gt=0),
@@ -223,6 +236,8 @@ def _resolve(section: str, given, law_name) -> dict:
     given = _given(section, given)
     refuse_unknown(section, given, BY_SECTION[section])
     values = {**defaults_for(section, law_name if isinstance(law_name, str) else None), **given}
+    if section == "controller" and plugins.is_plugin(law_name) and isinstance(values["params"], dict):
+        values["params"] = {**plugins.load(law_name).cls.parameters, **values["params"]}
     if section == "disturbances":
         comps = values["components"]
         BY_SECTION[section]["components"].check("disturbances.components", comps)
@@ -291,8 +306,10 @@ class Scenario:
             set_field(d, key, value)
         controller: dict = d["controller"]  # a table still: set_field replaces no table
         old, new = self.controller.get("law"), controller.get("law")
+        given = {key.split(".", 1)[1] for key, _ in parsed if key.startswith("controller.")}
+        if new != old and not any(k.split(".", 1)[0] == "params" for k in given):
+            controller["params"] = {}  # the old law's parameters; the new law's defaults follow
         if isinstance(new, str) and new != old and new in law.LAWS:
-            given = {key.split(".", 1)[1] for key, _ in parsed if key.startswith("controller.")}
             was, now = defaults_for("controller", old), defaults_for("controller", new)
             for k, v in list(controller.items()):
                 if k not in given and k in was and type(v) is type(was[k]) and v == was[k] and now[k] != was[k]:
@@ -309,7 +326,16 @@ class Scenario:
                          complete=section in RESOLVED)
         c, sim = self.controller, self.sim
         h = sim["h"]
-        if not h < c["Tp"]:
+        if plugins.is_plugin(c["law"]):
+            problem = plugins.params_problem(c["law"], c["params"])
+            if problem:
+                raise ValueError(problem)
+            if sim["method"] == "continuous":
+                raise ValueError(plugins.continuous_refused(c["law"]))
+        elif c["params"]:
+            raise ValueError(f"controller.params: only a plug-in law takes params; the built-in law {c['law']!r} "
+                             "has fields of its own (docs/scenario.md)")
+        elif not h < c["Tp"]:
             raise ValueError(f"sim.h: {h!r} must be smaller than controller.Tp = {c['Tp']!r}")
         if c["law"] in ("proposed", "no_rl", "no_tube", "const_mu"):
             # the explicit sampled s-loop s' = (1 - h (2 mu + gamma)) s is stable only for h (2 mu + gamma) < 2,
@@ -343,6 +369,8 @@ class Scenario:
         if c["law"] == "proposed" and c["delta"] <= 1.0 and disturbed:
             out.append(f"controller.delta = {c['delta']:g}: the paper's law leaves the tube under almost any "
                        "disturbance or model error at this gain; the robust law holds it (docs/robustness.md)")
+        if plugins.is_plugin(c["law"]) and plugins.load(c["law"]).cfunc is None:
+            out.append(plugins.slow_path_warning(c["law"]))
         if c["law"] == "robust":
             limit = 1e-3 if c["delta"] > 100 else 3e-3
             if self.sim["h"] > limit:
@@ -427,8 +455,10 @@ class Scenario:
         c = self.controller
         e0 = self.initial_error(ref)
         sign = [0.0 if abs(x) < 1e-12 else math.copysign(1.0, x) for x in e0]  # sign(0) := 0, with a dead-band
-        values = {k: v for k, v in c.items() if k not in ("law", "boundary", "q0")}
-        values["law"] = law.LAWS[c["law"]]
+        values = {k: v for k, v in c.items() if k not in ("law", "boundary", "q0", "params")}
+        values["law"] = law.LAWS.get(c["law"], Law.external)
+        if values["law"] == Law.external:
+            values["neurons"] = 0  # no network: the record's weight columns stay NaN
         values["boundary"] = law.BOUNDARIES[c["boundary"]]
         if c["boundary"] == "funnel":
             # rho0 puts e(0) halfway to the funnel's wall on its side (or rho0 = 2 q_inf... for e(0) = 0)

@@ -8,8 +8,8 @@ import time as _time
 import numpy as np
 import pandas as pd
 
-from . import engine, metrics, plant
-from .result import Result
+from . import engine, metrics, plant, plugins
+from .result import BUILT_IN, Result
 from .scenario import METHODS, Scenario
 from .status import Stop, classify
 
@@ -46,9 +46,10 @@ def run(prep: engine.Prepared, method: str, timeout: float | None = None) -> Res
     fns = plant.library().functions if method == "fast" else plant.fmpy_functions(fmu)
     vr_in, vr_x = plant.input_references()
     rec, judge, mem = prep.record(), prep.judge(), prep.memory()
+    ext, slow = plugins.external(prep.scenario, prep.mp, mem)
     x = prep.x0.copy()
     stop, k_stop = engine.loop(fns, fmu.component, prep.interface == "ModelExchange", prep.n_steps, prep.h,
-                               prep.substeps, x, vr_in, vr_x, prep.cp, prep.mp, prep.ref.arrays, prep.dist, mem,
+                               prep.substeps, x, vr_in, vr_x, prep.cp, prep.mp, prep.ref.arrays, prep.dist, mem, ext,
                                engine.scratch(prep.neurons, prep.dist.delay), judge, rec, prep.rec_every, budget)
     wall = _time.perf_counter() - started
     t_last = k_stop * prep.h
@@ -56,10 +57,13 @@ def run(prep: engine.Prepared, method: str, timeout: float | None = None) -> Res
     rows = int(np.count_nonzero(~np.isnan(rec[:, 0])))  # rows are written in order; a diverged run stops early
     df = pd.DataFrame(rec[:rows], columns=engine.record_columns(prep.neurons))
     stop = Stop(stop)
+    detail = f"{budget:g} s" if stop == Stop.timeout else \
+        (slow.error if slow and slow.error else f"its step returned {ext.code[0]}") if stop == Stop.law_failed else ""
     status, message = classify(stop, t_last, m["tube_violations"], max(m["violation_depth_1"], m["violation_depth_2"]),
-                               f"{budget:g} s" if stop == Stop.timeout else "")
+                               detail)
     if not status.completed:
         m = metrics.not_reached()
     m["t_reached"] = t_last
     m["wall_time"] = wall
-    return Result(df, status, message, prep.scenario, m, method)
+    ident = plugins.identity(prep.scenario)
+    return Result(df, status, message, prep.scenario, m, method, law_path=ident["path"] if ident else BUILT_IN)

@@ -4,7 +4,7 @@ Every master (fast, fmpy, continuous) stops its loop with a ``Stop`` code, and `
 turns it into the run's ``Status`` and a one-line message, so one fault gets one status
 whichever path met it:
 
-- the plant FMU returned Error or Fatal                                 -> ``failed``
+- the plant FMU returned Error or Fatal, or a plug-in law's step failed -> ``failed``
 - a state or torque stopped being finite, or a state left the divergence
   limit (a co-simulation FMU's Discard says its own state did)          -> ``diverged``
 - the run's time budget ran out                                         -> ``timeout``
@@ -40,6 +40,7 @@ class Stop(IntEnum):
     fmu_error = 3           # the FMU returned Error or Fatal
     solver_failed = 4       # the continuous path's integrator gave up
     timeout = 5             # the run's time budget ran out (the loop checks it every CLOCK_EVERY steps)
+    law_failed = 6          # a plug-in law's step returned nonzero (its torque was withheld)
 
 
 def classify(stop: Stop, t_stop: float, tube_violations: int = 0, deepest: float = 0.0,
@@ -54,6 +55,8 @@ def classify(stop: Stop, t_stop: float, tube_violations: int = 0, deepest: float
         return Status.failed, f"the plant FMU returned an error {at}" + (f": {detail}" if detail else "")
     if stop == Stop.timeout:
         return Status.timeout, f"stopped {at}: the run's time budget ran out" + (f" ({detail})" if detail else "")
+    if stop == Stop.law_failed:
+        return Status.failed, f"the control law reported a failure {at}" + (f": {detail}" if detail else "")
     if stop == Stop.solver_failed:
         return Status.failed, f"the integrator failed {at}" + (f": {detail}" if detail else "")
     if tube_violations:
