@@ -1,7 +1,8 @@
 """What a result depends on, as checksums: the run id and the provenance stored beside it.
 
 run_id = SHA-256 of the canonical resolved scenario (a user table's content, not its path),
-the FMU's content checksum and crtube's code checksum. An edited install therefore never
+the FMU's content checksum and crtube's code checksum, and for a plug-in law its identity
+(package, package version, the law's declared version). An edited install therefore never
 resumes into runs of another build. The noise seed derives from the run id.
 """
 
@@ -14,13 +15,13 @@ import platform
 from importlib import metadata
 from pathlib import Path
 
-from crtube.controller import plant
+from crtube.controller import plant, plugins
 
 import crtube
 from crtube.checksum import code_checksum
 
-__all__ = ["build", "code_checksum", "fmu_checksum", "git_state", "noise_seed", "run_id", "scenario_id",
-           "scenario_key", "versions"]
+__all__ = ["build", "code_checksum", "fmu_checksum", "git_state", "law_identity", "noise_seed", "run_id",
+           "scenario_id", "scenario_key", "versions"]
 
 
 def _canonical(obj) -> str:
@@ -54,10 +55,18 @@ def scenario_id(scenario) -> str:
     return hashlib.sha256(_canonical(scenario_key(scenario)).encode()).hexdigest()[:20]
 
 
-def build() -> dict:
-    """What a run's numbers depend on besides its scenario, and where the code came from."""
+def law_identity(scenario) -> dict | None:
+    """A plug-in law's identity (plugins.Registered.identity) for a scenario that names one, else
+    None (a built-in law is part of crtube's code checksum; a refused cell's tables name none)."""
+    return None if isinstance(scenario, dict) else plugins.identity(scenario)
+
+
+def build(scenarios=()) -> dict:
+    """What a run's numbers depend on besides its scenario, and where the code came from: with
+    the plug-in laws that ``scenarios`` name, by name."""
+    laws = {i["law"]: i for i in map(law_identity, scenarios) if i is not None}
     return {"crtube_version": crtube.__version__, "fmu_checksum": fmu_checksum(), "code_checksum": code_checksum(),
-            **git_state()}
+            **git_state(), "plugin_laws": dict(sorted(laws.items()))}
 
 
 @functools.cache
@@ -80,7 +89,11 @@ def git_state() -> dict:
 
 
 def run_id(scenario) -> str:
-    payload = _canonical({"scenario": scenario_key(scenario), "fmu": fmu_checksum(), "code": code_checksum()})
+    ident = {"scenario": scenario_key(scenario), "fmu": fmu_checksum(), "code": code_checksum()}
+    law = law_identity(scenario)
+    if law is not None:
+        ident["law"] = law
+    payload = _canonical(ident)
     return hashlib.sha256(payload.encode()).hexdigest()[:20]
 
 

@@ -81,11 +81,18 @@ def _row(run: spec.Run, rid: str, outcome: dict, campaign: spec.Campaign) -> dic
            "t_reached": metrics.get("t_reached"), "wall_time": outcome["wall_time"], "worker_pid": outcome["pid"],
            "noise_seed": identity.noise_seed(rid), "crtube_version": identity.versions()["crtube"],
            "fmu_checksum": identity.fmu_checksum(), "code_checksum": identity.code_checksum(),
-           "campaign": campaign.name, "zip": run.zip_label}
+           "campaign": campaign.name, "zip": run.zip_label, **_law_columns(outcome)}
     flatten("", run.tables if run.scenario is None else identity.scenario_key(run.scenario), row)
     # a run that did not complete reports no metric: none of them would describe it
     row.update({k: metrics.get(k) if status.completed else None for k in METRICS})
     return row
+
+
+def _law_columns(outcome: dict) -> dict:
+    """Which law produced the run, as the worker reported it: a plug-in's package and versions."""
+    law = outcome.get("law") or {}
+    return {"law_path": outcome.get("law_path"), "law_package": law.get("package"),
+            "law_package_version": law.get("package_version"), "law_version": law.get("law_version")}
 
 
 def _check_budget(campaign: spec.Campaign) -> None:
@@ -116,12 +123,13 @@ def _manifest(old: dict | None, campaign: spec.Campaign, ids: list[str], build: 
             raise ValueError(f"campaign.record: the runs in --out were made with record = "
                              f"{str(old.get('record')).lower()}; a campaign keeps one setting")
         builds = list(old.get("builds", []))
-        same = [b for b in builds if (b["fmu_checksum"], b["code_checksum"]) ==
-                (build["fmu_checksum"], build["code_checksum"])]
+        same = [b for b in builds if (b["fmu_checksum"], b["code_checksum"], b.get("plugin_laws", {})) ==
+                (build["fmu_checksum"], build["code_checksum"], build["plugin_laws"])]
         if not same:
             if not new_build:
-                raise ValueError("--out: its runs were made by another build of crtube or the FMU (checksums "
-                                 "differ); use --new-build to add this build's runs beside them, or another folder")
+                raise ValueError("--out: its runs were made by another build of crtube, the FMU or a plug-in law "
+                                 "(checksums or versions differ); use --new-build to add this build's runs beside "
+                                 "them, or another folder")
             builds.append(build)
         invocations = [*old.get("invocations", []), invocation]
     return {"name": campaign.name, "description": campaign.description, "record": campaign.record,
@@ -170,7 +178,8 @@ def run(campaign: spec.Campaign, out: str | Path, *, workers: int | None = None,
         old = store.manifest()
         if old is None and any(p.name != ".lock" for p in out.iterdir()):
             raise ValueError(f"--out: {out} is not empty and holds no crtube campaign")
-        manifest = _manifest(old, campaign, ids, identity.build(), new_build, list(argv or sys.argv), executor_name)
+        build = identity.build(r.scenario for r in campaign.runs if r.scenario is not None)
+        manifest = _manifest(old, campaign, ids, build, new_build, list(argv or sys.argv), executor_name)
         store.create(campaign.source, manifest)
         for line in store.verify():
             if notify:
@@ -188,8 +197,8 @@ def run(campaign: spec.Campaign, out: str | Path, *, workers: int | None = None,
                            "pid": None}
                 store.record(_row(r, rid, refused, campaign), None)
                 done[rid] = {"status": Status.refused}
-        tasks = [Task(r.index, rid, r.scenario, campaign.record, campaign.timeout) for rid, r in by_id.items()
-                 if rid not in done and r.scenario is not None]
+        tasks = [Task(r.index, rid, r.scenario, campaign.record, campaign.timeout, identity.law_identity(r.scenario))
+                 for rid, r in by_id.items() if rid not in done and r.scenario is not None]
         expected = (identity.fmu_checksum(), identity.code_checksum())
         if not tasks:
             outcomes: object = iter(())

@@ -36,6 +36,7 @@ RUN_COLUMNS: dict[str, tuple[str, str]] = {
     "valid": ("bool", ""), "message": ("str", ""), "t_reached": ("float", "s"), "wall_time": ("float", "s"),
     "worker_pid": ("int", ""), "noise_seed": ("int", ""), "crtube_version": ("str", ""),
     "fmu_checksum": ("str", ""), "code_checksum": ("str", ""), "campaign": ("str", ""), "zip": ("str", ""),
+    "law_path": ("str", ""), "law_package": ("str", ""), "law_package_version": ("str", ""), "law_version": ("str", ""),
     **METRICS,
 }
 

@@ -26,6 +26,7 @@ class Task:
     scenario: Scenario
     record: bool
     timeout: float | None = None  # the run's wall-time budget [s], from the start of its loop
+    law: dict | None = None       # the plug-in law's identity the run id was made with (None: built-in)
 
 
 def run_task(task: Task) -> dict:
@@ -35,15 +36,25 @@ def run_task(task: Task) -> dict:
     out = {"run_id": task.run_id, "index": task.index, "pid": os.getpid(), "fmu_checksum": identity.fmu_checksum(),
            "code_checksum": identity.code_checksum()}
     try:
-        result = simulate(task.scenario, noise_seed=identity.noise_seed(task.run_id), timeout=task.timeout)
-        out.update(status=result.status, message=result.message, metrics=result.metrics(),
-                   timeseries=_parquet_bytes(result) if task.record else None)
+        here = identity.law_identity(task.scenario)
+        out["law"] = here
+        if here != task.law:  # another version of the plug-in, on another host: not the run it names
+            out.update(status=Status.failed, metrics={}, timeseries=None,
+                       message=f"this worker's plug-in law is {_show(here)}, the run was planned with {_show(task.law)}")
+        else:
+            result = simulate(task.scenario, noise_seed=identity.noise_seed(task.run_id), timeout=task.timeout)
+            out.update(status=result.status, message=result.message, metrics=result.metrics(),
+                       timeseries=_parquet_bytes(result) if task.record else None, law_path=result.law_path)
     except Exception as exc:  # noqa: BLE001 -- a run that raises is recorded, never dropped
         last = traceback.extract_tb(exc.__traceback__)[-1]
         out.update(status=Status.failed, message=f"{type(exc).__name__}: {exc} (at {os.path.basename(last.filename)}:"
                                            f"{last.lineno})", metrics={}, timeseries=None)
     out["wall_time"] = time.perf_counter() - started
     return out
+
+
+def _show(law: dict | None) -> str:
+    return "none" if law is None else f"{law['law']} {law['law_version']} from {law['package']} {law['package_version']}"
 
 
 def _parquet_bytes(result) -> bytes:

@@ -205,7 +205,10 @@ joints = [1, 2]
 _RULES = """\
 ## Rules between fields
 
-- `sim.h` < `controller.Tp`.
+- `sim.h` < `controller.Tp` (the built-in laws).
+- A plug-in law ([extending](extending.md)): `controller.params` names only the law's own
+  parameters, and `sim.method` is `"fast"` or `"fmpy"` (the continuous path integrates the
+  built-in laws' internals); the built-in laws take no `controller.params`.
 - For the laws `proposed`, `no_rl` and `no_tube`: (gamma + `mu_max`) `sim.h` < 2, gamma the mean
   of `gamma_a` and `gamma_c` (a stable sampled sliding surface).
 - `sim.h` ≤ `sim.record_every` ≤ `sim.duration`.
