@@ -5,7 +5,8 @@ from __future__ import annotations
 import click
 
 LAW_OPTION = click.option("--controller", "law_name", help="Control law (proposed, no_rl, const_mu, no_tube, "
-                                                            "computed_torque_pd, pt_smc).")
+                                                            "computed_torque_pd, pt_smc, robust, or a plug-in "
+                                                            "law's registered name).")
 SET_OPTION = click.option("--set", "settings", multiple=True, metavar="KEY=VALUE",
                           help="Override a field, e.g. controller.Tp=0.5.")
 
