@@ -195,7 +195,8 @@ def _table() -> tuple[Variable, ...]:
             v.append(Variable(f"model_{p.name}", PARAMETER, REAL, p.unit, f"Nominal model: {p.description}",
                               min=p.min, max=p.max, min_exclusive=p.min_exclusive, max_exclusive=p.max_exclusive))
     v += [
-        whole("law", f"Control law: {_codes(Law)} (docs/controller.md)", 0, len(Law) - 1),
+        # the built-in laws only: a plug-in law (Law.external) lives in another package, not in this FMU
+        whole("law", f"Control law: {_codes(law.LAWS.values())} (docs/controller.md)", 0, len(law.LAWS) - 1),
         whole("boundary", f"Boundary: {_codes(Boundary)}", 0, len(Boundary) - 1),
         whole("neurons", "RBF neurons, centres evenly on [-1, 1] (1, 1)", 1, law.MAX_NEURONS),
         whole("reference_kind", "Reference: " + ", ".join(f"{c} {k}" for k, c in references.KINDS.items())

@@ -262,6 +262,11 @@ class PythonStep:
         return 0
 
 
+def failure(ext: External, slow: PythonStep | None) -> str:
+    """Why a plug-in law's step failed: the Python step's exception, or the code it returned."""
+    return slow.error if slow is not None and slow.error else f"its step returned {ext.code[0]}"
+
+
 def _never(*_args) -> int:
     return NO_LAW
 

@@ -57,8 +57,7 @@ def run(prep: engine.Prepared, method: str, timeout: float | None = None) -> Res
     rows = int(np.count_nonzero(~np.isnan(rec[:, 0])))  # rows are written in order; a diverged run stops early
     df = pd.DataFrame(rec[:rows], columns=engine.record_columns(prep.neurons))
     stop = Stop(stop)
-    detail = f"{budget:g} s" if stop == Stop.timeout else \
-        (slow.error if slow and slow.error else f"its step returned {ext.code[0]}") if stop == Stop.law_failed else ""
+    detail = f"{budget:g} s" if stop == Stop.timeout else plugins.failure(ext, slow) if stop == Stop.law_failed else ""
     status, message = classify(stop, t_last, m["tube_violations"], max(m["violation_depth_1"], m["violation_depth_2"]),
                                detail)
     if not status.completed:

@@ -19,6 +19,7 @@ import pytest
 from crtube.controller import Controller, paper_case, references, simulate
 from crtube.controller import fmu_native as N
 from crtube.controller.fmu_export import export_controller
+from crtube.controller.law import LAWS as BUILT_IN_LAWS
 from crtube.controller.layouts import Boundary, Law, Memory, ModelParam, Monitor, Param
 from crtube.fmu import build, fmu_path
 from fmpy import extract, read_model_description
@@ -29,7 +30,7 @@ from fmpy.validation import validate_fmu
 
 ROOT = Path(__file__).resolve().parents[1]
 STATES = ("theta1", "theta2", "omega1", "omega2")
-LAWS = tuple(Law.__members__)
+LAWS = tuple(BUILT_IN_LAWS)  # the controller FMU holds the built-in laws
 FMI2_ERROR = 3
 
 
