@@ -178,6 +178,8 @@ def _problem(cls) -> str | None:
         if not callable(getattr(cls, attr, None)):
             return f"has no {attr}() method"
     cf = getattr(cls, "step_cfunc", None)
+    if cf is None and getattr(cls, "step", None) is PluginLaw.step:
+        return "has neither a step_cfunc nor a step() of its own"
     if cf is not None:
         sig = getattr(cf, "ctypes", None)
         expected = [ctypes.c_double] * 2 + [ctypes.POINTER(ctypes.c_double)] * 6

@@ -67,6 +67,9 @@ LAWS_MODULE = textwrap.dedent('''
 
     class NoVersion(PythonP):
         version = ""
+
+    class NoStep(PluginLaw):
+        version = "1"
     ''')
 ENTRY_POINTS = textwrap.dedent("""
     [crtube.laws]
@@ -74,6 +77,7 @@ ENTRY_POINTS = textwrap.dedent("""
     raising = crtube_test_laws:Raising
     failing_c = crtube_test_laws:FailingC
     no_version = crtube_test_laws:NoVersion
+    no_step = crtube_test_laws:NoStep
     pd_gravity = crtube_pd_law:PDGravity
     pd_gravity_python = crtube_pd_law:PDGravityPython
     """)
@@ -142,7 +146,7 @@ def test_a_failing_law_is_a_failed_run_with_the_reason(test_laws, law, words):
 
 @pytest.mark.parametrize("settings,message", [
     (['controller.law="nope"'], ("controller.law: 'nope' is not a known law (known: proposed, no_rl, const_mu, no_tube, "
-                                "computed_torque_pd, pt_smc, robust, failing_c, no_version, pd_gravity, pd_gravity_python, "
+                                "computed_torque_pd, pt_smc, robust, failing_c, no_step, no_version, pd_gravity, pd_gravity_python, "
                                 "python_p, raising)")),
     (['controller.law="python_p"', "controller.params.kq=1"],
      "controller.params.kq: not a parameter of plug-in law 'python_p' (known: k)"),
@@ -150,6 +154,7 @@ def test_a_failing_law_is_a_failed_run_with_the_reason(test_laws, law, words):
     (['controller.law="python_p"', 'sim.method="continuous"'], 'sim.method: "continuous" integrates'),
     (['controller.law="no_version"'], ("controller.law: plug-in law 'no_version' (crtube_test_laws:NoVersion, "
                                       "package crtube-test-laws 0.1): declares no version")),
+    (['controller.law="no_step"'], "): has neither a step_cfunc nor a step() of its own"),
 ])
 def test_bad_plug_in_settings_are_refused_in_one_line_naming_the_field(test_laws, settings, message):
     with pytest.raises(ValueError) as err:
