@@ -8,8 +8,8 @@ import time as _time
 import numpy as np
 import pandas as pd
 
-from . import engine, metrics, plant
-from .result import Result
+from . import engine, metrics, plant, plugins
+from .result import BUILT_IN, Result
 from .scenario import METHODS, Scenario
 from .status import Status, Stop, classify
 
@@ -58,9 +58,10 @@ def run(prep: engine.Prepared, method: str, timeout: float | None = None) -> Res
     fns = plant.library(user).functions if method == "fast" else plant.fmpy_functions(fmu)
     wires = plant.wiring(user)
     rec, judge, mem = prep.record(), prep.judge(), prep.memory()
+    ext, slow = plugins.external(prep.scenario, prep.mp, mem)
     stop, k_stop = engine.loop(fns, fmu.component, prep.interface == "ModelExchange", prep.n_steps, prep.h,
                                prep.substeps, x, xs, wires.vr_in, wires.sel, wires.fold, wires.vr_x, wires.completed,
-                               prep.cp, prep.mp, prep.ref.arrays, prep.dist, mem,
+                               prep.cp, prep.mp, prep.ref.arrays, prep.dist, mem, ext,
                                engine.scratch(prep.neurons, prep.dist.delay, len(xs)), judge, rec, prep.rec_every,
                                budget)
     wall = _time.perf_counter() - started
@@ -69,13 +70,15 @@ def run(prep: engine.Prepared, method: str, timeout: float | None = None) -> Res
     rows = int(np.count_nonzero(~np.isnan(rec[:, 0])))  # rows are written in order; a diverged run stops early
     df = pd.DataFrame(rec[:rows], columns=engine.record_columns(prep.neurons))
     stop = Stop(stop)
+    detail = f"{budget:g} s" if stop == Stop.timeout else plugins.failure(ext, slow) if stop == Stop.law_failed else ""
     status, message = classify(stop, t_last, m["tube_violations"], max(m["violation_depth_1"], m["violation_depth_2"]),
-                               f"{budget:g} s" if stop == Stop.timeout else "")
+                               detail)
     if not status.completed:
         m = metrics.not_reached()
     m["t_reached"] = t_last
     m["wall_time"] = wall
-    return Result(df, status, message, prep.scenario, m, method)
+    ident = plugins.identity(prep.scenario)
+    return Result(df, status, message, prep.scenario, m, method, law_path=ident["path"] if ident else BUILT_IN)
 
 
 def _refused_start(prep: engine.Prepared, user, x, method: str, wall: float) -> Result:
@@ -85,5 +88,6 @@ def _refused_start(prep: engine.Prepared, user, x, method: str, wall: float) -> 
     m["t_reached"], m["wall_time"] = 0.0, wall
     message = (f"initial: {user.name} starts at theta = ({x[0]:.6g}, {x[1]:.6g}), omega = ({x[2]:.6g}, {x[3]:.6g}), "
                "not at initial.theta, initial.omega, and declares no start values crtube could set")
+    ident = plugins.identity(prep.scenario)
     return Result(pd.DataFrame(columns=engine.record_columns(prep.neurons)), Status.failed, message, prep.scenario,
-                  m, method)
+                  m, method, law_path=ident["path"] if ident else BUILT_IN)
