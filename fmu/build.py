@@ -1,9 +1,12 @@
-"""Build ContinuumRobot.fmu from the project's C sources.
+"""Build the plant FMUs from the project's C sources.
 
-Generates ``crtube_variables.h`` and ``modelDescription.xml`` from :mod:`variables`, compiles
-the physics and the FMI glue with the system C compiler against the FMI headers that ship with
-the installed fmpy package, and zips the result with its sources. Imported by ``setup.py`` at
-install time (so it depends on the standard library and fmpy only) and by ``crtube fmu build``.
+A plant is a :class:`ModelSpec`: its variable table and C sources. ``PLANT`` is the two-DoF
+ContinuumRobot.fmu (table :mod:`variables`); :func:`rod_spec` the discretised rod with N
+segments per section (table :mod:`rod_variables`). For either, one generator writes
+``crtube_variables.h`` and ``modelDescription.xml`` from the table, compiles the physics and
+the FMI glue with the system C compiler against the FMI headers that ship with the installed
+fmpy package, and zips the result with its sources. Imported by ``setup.py`` at install time
+(so it depends on the standard library and fmpy only) and by ``crtube fmu build``.
 """
 
 from __future__ import annotations
@@ -19,11 +22,14 @@ import tempfile
 import uuid
 import xml.etree.ElementTree as ET
 import zipfile
+from dataclasses import dataclass
 from pathlib import Path
 
 try:  # a package module at run time, a loose file when setup.py loads it before installation
+    from . import rod_variables as R
     from . import variables as V
 except ImportError:
+    import rod_variables as R  # type: ignore[no-redef]
     import variables as V  # type: ignore[no-redef]
 
 HERE = Path(__file__).resolve().parent
@@ -34,11 +40,60 @@ C_HEADERS = ("robot.h", "fmu_core.h", "instance.h")
 FMI_VERSIONS = tuple(C_GLUE)
 
 
-def c_sources(fmi_version: int) -> tuple[str, ...]:
-    return C_COMMON + (C_GLUE[fmi_version],)
+@dataclass(frozen=True)
+class ModelSpec:
+    """What one plant FMU is generated from: its variable table, its C sources, its names."""
+    identifier: str  # modelIdentifier: the binary's and the FMU file's name
+    model_name: str
+    description: str
+    variables: tuple[V.Variable, ...]
+    states: tuple[str, ...]  # in the order of fmi2GetContinuousStates
+    units: dict[str, dict[str, int]]
+    c_common: tuple[str, ...]  # beside the FMI glue
+    c_headers: tuple[str, ...]
+    tables: tuple[str, ...]  # the Python files beside this one that the table comes from
+    guid_key: str
+    defines: tuple[tuple[str, int], ...] = ()  # structural constants for the C side
+
+    @property
+    def reals(self) -> tuple[V.Variable, ...]:
+        return tuple(v for v in self.variables if not v.integer)
+
+    @property
+    def integers(self) -> tuple[V.Variable, ...]:
+        return tuple(v for v in self.variables if v.integer)
+
+    @property
+    def fmu_name(self) -> str:
+        return self.identifier + ".fmu"
+
+    def value_references(self) -> dict[str, int]:
+        """The reals from 0 in table order, then the integers (unique across types)."""
+        return {v.name: i for i, v in enumerate(self.reals + self.integers)}
+
+    def by_name(self, name: str) -> V.Variable:
+        return next(v for v in self.variables if v.name == name)
+
+
+PLANT = ModelSpec(V.MODEL_NAME, V.MODEL_NAME, "Planar two-section cable-driven continuum robot (constant curvature), crtube",
+                  V.VARIABLES, V.STATES, V.UNITS, C_COMMON, C_HEADERS, ("variables.py",), V.MODEL_NAME)
+
+
+def rod_spec(segments: int) -> ModelSpec:
+    """The discretised-rod plant with ``segments`` rigid segments per section (docs/rod-plant.md)."""
+    return ModelSpec(f"ContinuumRobot_rod{segments}", R.MODEL_NAME,
+                     f"Planar two-section cable-driven continuum robot, backbone as a discretised rod of N = {segments} "
+                     "segments per section, crtube",
+                     R.variables(segments), R.states(segments), R.UNITS, ("rod.c", "fmu_core.c", "rod_instance.c"),
+                     ("rod.h", "fmu_core.h", "instance.h"), ("variables.py", "rod_variables.py"),
+                     f"{R.MODEL_NAME}:{segments}", (("ROD_SEGMENTS", segments),))
+
+
+def c_sources(fmi_version: int, spec: ModelSpec = PLANT) -> tuple[str, ...]:
+    return spec.c_common + (C_GLUE[fmi_version],)
 
 GENERATED_HEADER = "crtube_variables.h"
-FMU_NAME = V.MODEL_NAME + ".fmu"
+FMU_NAME = PLANT.fmu_name
 # No fused multiply-add, so results do not depend on the compiler: also in buildDescription.xml for
 # importers that compile sources/, as clang's -ffp-contract=fast overrides the sources' pragma.
 FP_FLAGS = "-ffp-contract=off"
@@ -54,18 +109,18 @@ class BuildError(RuntimeError):
     """A build failure with a one-line message meant for the user."""
 
 
-def source_checksum() -> str:
+def source_checksum(spec: ModelSpec = PLANT) -> str:
     """SHA-256 over everything the FMU is generated from: C sources, the variable table, this file."""
     h = hashlib.sha256()
-    for path in [C_DIR / f for f in C_COMMON + tuple(C_GLUE.values()) + C_HEADERS] + [HERE / "variables.py",
-                                                                                     Path(__file__)]:
+    for path in ([C_DIR / f for f in spec.c_common + tuple(C_GLUE.values()) + spec.c_headers]
+                 + [HERE / f for f in spec.tables] + [Path(__file__)]):
         h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
     return h.hexdigest()
 
 
-def model_guid(checksum: str | None = None) -> str:
+def model_guid(checksum: str | None = None, spec: ModelSpec = PLANT) -> str:
     """The FMU's GUID, derived from the source checksum: it changes exactly when the sources do."""
-    name = "crtube:ContinuumRobot:" + (checksum or source_checksum())
+    name = f"crtube:{spec.guid_key}:" + (checksum or source_checksum(spec))
     return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, name)) + "}"
 
 
@@ -91,20 +146,23 @@ def _c_bound(v: V.Variable) -> str:
             f'"{v.bounds_problem}"}},')
 
 
-def generate_header(guid: str) -> str:
-    vrs = V.value_references()
-    reals, ints = V.REALS, V.INTEGERS
-    bounded = [v for v in V.VARIABLES if v.min is not None or v.max is not None]
+def generate_header(guid: str, spec: ModelSpec = PLANT) -> str:
+    vrs = spec.value_references()
+    reals, ints = spec.reals, spec.integers
+    bounded = [v for v in spec.variables if v.min is not None or v.max is not None]
+    derivative = {v.derivative_of: v.name for v in spec.variables if v.derivative_of}
     lines = [
-        "/* Generated by crtube/fmu/build.py from crtube/fmu/variables.py. Do not edit. */",
+        f"/* Generated by crtube/fmu/build.py from crtube/fmu/{spec.tables[-1]}. Do not edit. */",
         "#ifndef CRTUBE_VARIABLES_H", "#define CRTUBE_VARIABLES_H", "", "#include <float.h>", "",
         f'#define CRT_GUID "{guid}"',
         f"#define CRT_N_REAL {len(reals)}",
         f"#define CRT_N_INTEGER {len(ints)}",
-        f"#define CRT_INTEGER_VR0 {vrs[ints[0].name]}", "",
+        f"#define CRT_INTEGER_VR0 {vrs[ints[0].name]}",
+        f"#define CRT_N_STATES {len(spec.states)}",
+        *(f"#define {name} {value}" for name, value in spec.defines), "",
         "enum { " + ", ".join(f"{k} = {i}" for i, k in enumerate(_KIND_C.values())) + " };", "",
     ]
-    lines += [f"#define VR_{v.c_name} {vrs[v.name]}" for v in V.VARIABLES]
+    lines += [f"#define VR_{v.c_name} {vrs[v.name]}" for v in spec.variables]
     lines += ["", "static const double CRT_REAL_START[CRT_N_REAL] = {"
               + ", ".join(_c_double(v.start or 0.0) for v in reals) + "};",
               "static const unsigned char CRT_REAL_KIND[CRT_N_REAL] = {"
@@ -117,8 +175,12 @@ def generate_header(guid: str) -> str:
               + ", ".join(_KIND_C[v.kind] for v in ints) + "};",
               "static const char *const CRT_INTEGER_NAME[CRT_N_INTEGER] = {"
               + ", ".join(f'"{v.name}"' for v in ints) + "};",
-              "static const double CRT_STATE_NOMINAL[4] = {"
-              + ", ".join(_c_double(V.by_name(s).nominal or 1.0) for s in V.STATES) + "};", "",
+              "static const double CRT_STATE_NOMINAL[CRT_N_STATES] = {"
+              + ", ".join(_c_double(spec.by_name(s).nominal or 1.0) for s in spec.states) + "};",
+              "static const unsigned CRT_STATE_VR[CRT_N_STATES] = {"
+              + ", ".join(str(vrs[s]) for s in spec.states) + "};",
+              "static const unsigned CRT_DERIVATIVE_VR[CRT_N_STATES] = {"
+              + ", ".join(str(vrs[derivative[s]]) for s in spec.states) + "};", "",
               "/* Bounds of the parameters; the text is what a value outside them is told. */",
               "typedef struct {", "    unsigned vr;", "    double min, max;",
               "    unsigned char min_exclusive, max_exclusive;", "    const char *problem;", "} CrtBound;",
@@ -143,20 +205,20 @@ def log_categories(root: ET.Element, discard: str) -> None:
         ET.SubElement(cats, "Category", {"name": name, "description": text})
 
 
-def generate_model_description(guid: str, fmi_version: int = 2) -> str:
+def generate_model_description(guid: str, fmi_version: int = 2, spec: ModelSpec = PLANT) -> str:
     """modelDescription.xml for FMI 2.0 or 3.0: the same variables, each version's vocabulary."""
     v3 = fmi_version == 3
-    vrs = V.value_references()
+    vrs = spec.value_references()
     # FMI 2.0 ModelStructure names variables by 1-based position, FMI 3.0 by value reference
-    ref = {v.name: str(vrs[v.name] if v3 else i + 1) for i, v in enumerate(V.VARIABLES)}
+    ref = {v.name: str(vrs[v.name] if v3 else i + 1) for i, v in enumerate(spec.variables)}
     root = ET.Element("fmiModelDescription", {
-        "fmiVersion": "3.0" if v3 else "2.0", "modelName": V.MODEL_NAME, ("instantiationToken" if v3 else "guid"): guid,
-        "description": "Planar two-section cable-driven continuum robot (constant curvature), crtube",
+        "fmiVersion": "3.0" if v3 else "2.0", "modelName": spec.model_name,
+        ("instantiationToken" if v3 else "guid"): guid, "description": spec.description,
         "author": "crtube developers", "version": _version(), "license": "MIT",
         "generationTool": f"crtube {_version()}", "variableNamingConvention": "structured",
         **({} if v3 else {"numberOfEventIndicators": "0"})})
     state_ = "FMUState" if v3 else "FMUstate"
-    common = {"modelIdentifier": V.MODEL_NAME, f"canGetAndSet{state_}": "true", f"canSerialize{state_}": "true",
+    common = {"modelIdentifier": spec.identifier, f"canGetAndSet{state_}": "true", f"canSerialize{state_}": "true",
               "canBeInstantiatedOnlyOncePerProcess": "false",
               ("providesDirectionalDerivatives" if v3 else "providesDirectionalDerivative"): "false"}
     if v3:
@@ -174,16 +236,17 @@ def generate_model_description(guid: str, fmi_version: int = 2) -> str:
         el = ET.SubElement(root, tag, {**common, **extra})
         if not v3:  # FMI 3.0 lists sources in sources/buildDescription.xml instead
             files = ET.SubElement(el, "SourceFiles")
-            for f in c_sources(2):
+            for f in c_sources(2, spec):
                 ET.SubElement(files, "File", {"name": f})
-    unit_definitions(root, {v.unit for v in V.VARIABLES if v.unit}, V.UNITS)
+    unit_definitions(root, {v.unit for v in spec.variables if v.unit}, spec.units)
     log_categories(root, "DoStep returning Discard when the state stops being finite")
     ET.SubElement(root, "DefaultExperiment", {"startTime": "0.0", "stopTime": "1.0",
-                                              "tolerance": "1e-08", "stepSize": "1e-05"})
+                                              "tolerance": "1e-08",
+                                              "stepSize": repr(float(spec.by_name("max_step").start or 0.0))})
     mv = ET.SubElement(root, "ModelVariables")
     causality = {V.INDEPENDENT: "independent", V.STATE: "output", V.DERIVATIVE: "local", V.INPUT: "input",
                  V.OUTPUT: "output", V.PARAMETER: "parameter", V.TUNABLE: "parameter"}
-    for v in V.VARIABLES:
+    for v in spec.variables:
         attrs = {"name": v.name, "valueReference": str(vrs[v.name]), "description": v.description,
                  "causality": causality[v.kind]}
         attrs["variability"] = {V.PARAMETER: "fixed", V.TUNABLE: "tunable"}.get(v.kind, "continuous")
@@ -216,11 +279,12 @@ def generate_model_description(guid: str, fmi_version: int = 2) -> str:
                 attrs["dependencies"] = " ".join(ref[d] for d in v.depends_on)
             ET.SubElement(parent, tag3 if v3 else "Unknown", attrs)
 
-    unknowns("Outputs", "Output", [v for v in V.VARIABLES if v.kind in (V.STATE, V.OUTPUT)], True)
-    unknowns("Derivatives", "ContinuousStateDerivative", [v for v in V.VARIABLES if v.kind == V.DERIVATIVE], True)
+    unknowns("Outputs", "Output", [v for v in spec.variables if v.kind in (V.STATE, V.OUTPUT)], True)
+    unknowns("Derivatives", "ContinuousStateDerivative", [v for v in spec.variables if v.kind == V.DERIVATIVE],
+             True)
     # Initial unknowns also depend on parameters, so they keep FMI's default: all knowns.
-    unknowns("InitialUnknowns", "InitialUnknown", [v for v in V.VARIABLES if v.kind in (V.OUTPUT, V.DERIVATIVE)],
-             False)
+    unknowns("InitialUnknowns", "InitialUnknown",
+             [v for v in spec.variables if v.kind in (V.OUTPUT, V.DERIVATIVE)], False)
     ET.indent(root)
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
@@ -291,28 +355,31 @@ def compile_library(cc: list[str], sources: list[Path], include_dirs: list[Path]
         raise BuildError(f"crtube: compiling the FMU failed ({' '.join(cmd)})")
 
 
-def build_fmu(out_dir: str | os.PathLike, *, fmi_version: int = 2, cc: list[str] | None = None) -> Path:
-    """Compile the plant FMU (FMI 2.0 or 3.0) into ``out_dir/ContinuumRobot.fmu``; return its path."""
+def build_fmu(out_dir: str | os.PathLike, *, fmi_version: int = 2, cc: list[str] | None = None,
+              spec: ModelSpec = PLANT) -> Path:
+    """Compile a plant FMU (FMI 2.0 or 3.0; the two-DoF ContinuumRobot.fmu unless ``spec`` says
+    another) into ``out_dir/<modelIdentifier>.fmu``; return its path."""
     if fmi_version not in FMI_VERSIONS:
         raise ValueError(f"--fmi-version: {fmi_version!r} is not one of {', '.join(map(str, FMI_VERSIONS))}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cc = cc or find_compiler()
-    guid = model_guid(source_checksum())
-    header, xml = generate_header(guid), generate_model_description(guid, fmi_version)
+    guid = model_guid(source_checksum(spec), spec)
+    header, xml = generate_header(guid, spec), generate_model_description(guid, fmi_version, spec)
     platform, suffix = binary_dir(fmi_version)
-    sources = c_sources(fmi_version)
+    sources = c_sources(fmi_version, spec)
     with tempfile.TemporaryDirectory(prefix="crtube-build-") as tmp_name:
         tmp = Path(tmp_name)
         (tmp / GENERATED_HEADER).write_text(header)
-        lib = tmp / (V.MODEL_NAME + suffix)
+        lib = tmp / (spec.identifier + suffix)
         compile_library(cc, [C_DIR / f for f in sources], [tmp, C_DIR], lib)
         files = {"modelDescription.xml": xml.encode(), f"binaries/{platform}/{lib.name}": lib.read_bytes(),
                  f"sources/{GENERATED_HEADER}": header.encode()}
-        for f in sources + C_HEADERS:
+        for f in sources + spec.c_headers:
             files[f"sources/{f}"] = (C_DIR / f).read_bytes()
-        files["sources/buildDescription.xml"] = generate_build_description(fmi_version).encode()
-    fmu = out_dir / FMU_NAME
+        files["sources/buildDescription.xml"] = generate_build_description(fmi_version, spec.identifier,
+                                                                           sources).encode()
+    fmu = out_dir / spec.fmu_name
     write_zip(fmu, files)
     return fmu
 
