@@ -15,6 +15,7 @@ def _fmu_builder():
     sys.path.insert(0, str(ROOT / "fmu"))  # build.py imports variables.py beside it
     spec = importlib.util.spec_from_file_location("crtube_fmu_build", ROOT / "fmu" / "build.py")
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up there
     spec.loader.exec_module(module)
     return module
 
