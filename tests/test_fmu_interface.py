@@ -556,12 +556,12 @@ def test_loader_rebuilds_a_stale_fmu(tmp_path, monkeypatch, capsys):
     try:
         assert loader.fmu_path() == stale and capsys.readouterr().err == ""  # fresh: used as it is
         loader.fmu_path.cache_clear()
-        monkeypatch.setattr(build, "source_checksum", lambda: "edited sources")
+        monkeypatch.setattr(build, "source_checksum", lambda spec=build.PLANT: "edited sources")
         assert loader.fmu_path() == stale
         assert "was built from other C sources; rebuilding it" in capsys.readouterr().err
         assert loader._guid_in(stale) == build.model_guid("edited sources")
         loader.fmu_path.cache_clear()
-        monkeypatch.setattr(build, "source_checksum", lambda: "edited again")
+        monkeypatch.setattr(build, "source_checksum", lambda spec=build.PLANT: "edited again")
         monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
         with pytest.raises(loader.FMUNotAvailable, match="rebuilding failed .*pip install"):
             loader.fmu_path()
