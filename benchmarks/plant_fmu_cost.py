@@ -6,11 +6,14 @@ the same process.
 Case 1 under the robust law at h = 1e-4 s. The rows: the built-in plant (the baseline); crtube's
 own FMI 2.0 plant named by path, so through the mapping (ModelExchange: crtube's RK4 over the
 FMU's states; CoSimulation: its doStep); a rigid two-link arm written in Python and exported with
-pythonfmu (CoSimulation, 10 RK4 sub-steps in Python per step) on the fast and the fmpy path.
-Each figure is the fastest of ``--repeat`` runs after a warm-up; CPU time per step in brackets.
+pythonfmu (CoSimulation, 10 RK4 sub-steps in Python per step) on the fast and the fmpy path; and,
+when the environment variable CRTUBE_BENCH_ARM_FMU names an FMI 2.0 FMU of that arm with its variable
+names (q1, q2, w1, w2, u1, u2) and a ModelExchange interface (the Reference-FMUs build of
+docs/interop.md), that FMU on the fast path, ModelExchange and CoSimulation. Each figure is the fastest of ``--repeat`` runs after a warm-up; CPU time per step in brackets.
 """
 
 import argparse
+import os
 import subprocess
 import sys
 import tempfile
@@ -72,6 +75,11 @@ def main() -> None:
             ("pythonfmu arm, CoSimulation, fmpy path", scenario({"fmu": str(arm), "map": arm_map}, "CoSimulation",
                                                                  a.duration), "fmpy"),
         ]
+        extra = os.environ.get("CRTUBE_BENCH_ARM_FMU")
+        if extra:
+            for interface in ("ModelExchange", "CoSimulation"):
+                rows.append((f"{Path(extra).name}, {interface}, fast path",
+                             scenario({"fmu": extra, "map": arm_map}, interface, a.duration), "fast"))
         base = None
         print(f"{'plant':<42} {'us/step':>9} {'(CPU)':>9} {'ratio':>7}")
         for name, sc, method in rows:

@@ -144,7 +144,8 @@ def resolve(path: str, base_dir: str | None, mapping: dict, parameters: dict, in
                    for s in MEASURED)
     return PlantFMU(str(p.resolve()), name, checksum, md.fmiVersion, md.guid, kind.modelIdentifier, interface,
                     len(md.derivatives) if interface == "ModelExchange" else 0,
-                    interface == "ModelExchange" and not getattr(kind, "completedIntegratorStepNotNeeded", False),
+                    # fmpy reads FMI 2.0's completedIntegratorStepNotNeeded into needsCompletedIntegratorStep too
+                    interface == "ModelExchange" and getattr(kind, "needsCompletedIntegratorStep", True),
                     vr, names, tuple(params), settable)
 
 

@@ -18,6 +18,7 @@ from click.testing import CliRunner
 from crtube.campaigns import identity, load, run
 from crtube.cli.main import cli
 from crtube.controller import Scenario, paper_case, simulate
+from crtube.controller.plant_map import resolve
 from crtube.fmu import build_fmu, fmu_path
 
 ARM_SOURCE = (Path(__file__).resolve().parent / "plants" / "two_link_arm.py").read_text()
@@ -86,6 +87,25 @@ def test_crtubes_own_plant_through_the_mapping_equals_the_built_in_path(tmp_path
         user = simulate(paper_case(1).with_overrides([*settings, f'plant.fmu="{path}"', "plant.parameters.l1=0.31",
                                                       "model.l1=0.31", f'sim.method="{method}"']), duration=0.2)
         pd.testing.assert_frame_equal(user.to_pandas(), builtin.to_pandas())
+
+
+@pytest.mark.parametrize("fmi_version", [2, 3])
+def test_completed_integrator_step_is_called_only_when_the_fmu_needs_it(tmp_path, fmi_version):
+    """FMI 2.0 says so with completedIntegratorStepNotNeeded, FMI 3.0 with needsCompletedIntegratorStep
+    (default false); fmpy reads both into needsCompletedIntegratorStep."""
+    path = build_fmu(tmp_path, fmi_version=fmi_version)
+    assert not resolve(str(path), None, {}, {}, "ModelExchange").completed_step_needed
+    with zipfile.ZipFile(path) as zf:
+        entries = {name: zf.read(name) for name in zf.namelist()}
+    declared = {2: b'completedIntegratorStepNotNeeded="true"', 3: b'needsCompletedIntegratorStep="false"'}[fmi_version]
+    assert declared in entries["modelDescription.xml"]
+    entries["modelDescription.xml"] = entries["modelDescription.xml"].replace(
+        declared, {2: b'completedIntegratorStepNotNeeded="false"', 3: b'needsCompletedIntegratorStep="true"'}[fmi_version])
+    needy = tmp_path / "Needy.fmu"
+    with zipfile.ZipFile(needy, "w") as zf:
+        for name, data in entries.items():
+            zf.writestr(name, data)
+    assert resolve(str(needy), None, {}, {}, "ModelExchange").completed_step_needed
 
 
 @pytest.mark.parametrize("setting,message", [
