@@ -5,8 +5,13 @@ Each worker is one process that keeps its FMU instance and compiled loop between
 that dies costs only the run it had: that run is given to a fresh worker, and a run that kills
 two workers is recorded as failed. A run's time budget (``Task.timeout``) is enforced inside its
 loop, which stops with status ``timeout``; a worker that does not answer within twice the budget
-plus HUNG_GRACE (a run stuck outside the loop) is stopped, and the run recorded as ``timeout``. The coordinating process is the only writer (dask_executor.py sends
-runs to a Dask cluster instead).
+plus HUNG_GRACE (a run stuck outside the loop) is stopped, and the run recorded as ``timeout``.
+
+Given the campaign's store, each worker writes its run's time series itself (durably, before it
+reports) and sends back only the outcome with the series' size and SHA-256: a 1 kHz run's
+record is megabytes, and carrying it through the coordinator's pipe and writing it there
+serialized the pool on one process. The coordinator stays the only writer of the journal,
+the manifest and runs.parquet. (dask_executor.py sends runs to a Dask cluster instead.)
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ from multiprocessing.connection import wait
 from crtube.controller.status import Status
 
 from . import task as T
+from .store import Store
 
 KILLS_BEFORE_FAILED = 2
 HUNG_GRACE = 60.0  # [s] beyond twice a run's budget: start-up, compilation, encoding
@@ -43,7 +49,7 @@ def _die_with_parent() -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
-def _worker_main(conn, parent: int) -> None:
+def _worker_main(conn, parent: int, store: Store | None) -> None:
     _die_with_parent()
     if os.getppid() != parent:  # the coordinator died before the death signal was armed
         return
@@ -56,13 +62,20 @@ def _worker_main(conn, parent: int) -> None:
             return
         if item is None:
             return
-        conn.send(("done", T.run_task(item)))
+        outcome = T.run_task(item)
+        if store is not None and (data := outcome.pop("timeseries")) is not None:
+            try:
+                outcome["series"] = store.write_series(item.run_id, data)
+            except OSError as exc:  # a full disk: the campaign's failure, not this run's
+                conn.send(("oserror", exc))
+                continue
+        conn.send(("done", outcome))
 
 
 class _Worker:
-    def __init__(self, ctx):
+    def __init__(self, ctx, store: Store | None):
         self.conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_worker_main, args=(child, os.getpid()), daemon=True)
+        self.proc = ctx.Process(target=_worker_main, args=(child, os.getpid(), store), daemon=True)
         self.proc.start()
         child.close()
         self.task: T.Task | None = None
@@ -80,24 +93,31 @@ class _Worker:
         self.conn.close()
 
 
-def run_local(tasks, *, workers: int | None = None, expected=None, on_start=None):
+def run_local(tasks, *, workers: int | None = None, expected=None, on_start=None, store: Store | None = None):
     """Yield outcomes of ``tasks`` run on ``workers`` processes (default: all cores).
 
     ``expected`` = (fmu_checksum, code_checksum): a worker reporting others is refused.
-    ``on_start(pid, task)`` is called as each run is handed to a worker."""
+    ``on_start(pid, task)`` is called as each run is handed to a worker. With ``store``, workers
+    write each time series there and an outcome carries ``series`` (what Store.write_series
+    returned) instead of the bytes in ``timeseries``; a worker's failure to write (a full disk)
+    is raised here as the OSError it was."""
     ctx = mp.get_context("spawn")  # a clean interpreter per worker: no inherited FMU handles or locks
     pending = collections.deque(tasks)
     n = max(1, min(workers or os.cpu_count() or 1, len(pending)))
     kills: collections.Counter = collections.Counter()
     startup_failures = 0
-    pool = [_Worker(ctx) for _ in range(n)]
+    pool = [_Worker(ctx, store) for _ in range(n)]
+
+    def feed(w: _Worker) -> None:
+        if w.ready and w.task is None and pending:
+            w.give(pending.popleft())
+            if on_start:
+                on_start(w.proc.pid, w.task)
+
     try:
         while pending or any(w.task for w in pool):
             for w in pool:
-                if w.ready and w.task is None and pending:
-                    w.give(pending.popleft())
-                    if on_start:
-                        on_start(w.proc.pid, w.task)
+                feed(w)
             waiting = {w.conn: w for w in pool}
             waiting.update({w.proc.sentinel: w for w in pool})
             for ready in wait(list(waiting), timeout=0.2):
@@ -115,8 +135,11 @@ def run_local(tasks, *, workers: int | None = None, expected=None, on_start=None
                             raise RuntimeError("crtube: a worker runs another FMU or crtube build than the "
                                                "coordinator (checksums differ); refusing its results")
                         w.ready = True
+                    elif msg[0] == "oserror":
+                        raise msg[1]
                     else:
                         w.task = None
+                        feed(w)  # its next run starts while this one is being journaled
                         yield msg[1]
                 elif not w.proc.is_alive():
                     dead = w.task
@@ -126,7 +149,7 @@ def run_local(tasks, *, workers: int | None = None, expected=None, on_start=None
                         if startup_failures >= STARTUP_FAILURES:
                             raise RuntimeError(f"crtube: {startup_failures} workers died while starting "
                                                f"(exit code {code}); is crtube installed in this Python?")
-                    pool[pool.index(w)] = _Worker(ctx)
+                    pool[pool.index(w)] = _Worker(ctx, store)
                     w.stop()
                     if dead is not None:
                         kills[dead.run_id] += 1
@@ -141,7 +164,7 @@ def run_local(tasks, *, workers: int | None = None, expected=None, on_start=None
                 budget = late.timeout if late is not None else None
                 if late is not None and budget is not None and now - w.started > 2 * budget + HUNG_GRACE:
                     w.stop()
-                    pool[i] = _Worker(ctx)
+                    pool[i] = _Worker(ctx, store)
                     yield T.failed(late, Status.timeout, f"its worker did not answer within {2 * budget + HUNG_GRACE:g} s "
                                                          f"(budget {budget:g} s): stopped")
     finally:

@@ -196,11 +196,12 @@ def run(campaign: spec.Campaign, out: str | Path, *, workers: int | None = None,
         elif executor_name == "dask":
             outcomes = dask_executor.run_dask(tasks, scheduler=scheduler, workers=workers, expected=expected)
         else:
-            outcomes = executor.run_local(tasks, workers=workers, expected=expected)
+            outcomes = executor.run_local(tasks, workers=workers, expected=expected, store=store)
         started, finished, counts = time.monotonic(), 0, Counter[str]()
         try:
             for o in outcomes:  # type: ignore[attr-defined]
-                series = o.pop("timeseries", None)
+                data = o.pop("timeseries", None)  # bytes come back from Dask; local workers wrote theirs
+                series = store.write_series(o["run_id"], data) if data is not None else o.pop("series", None)
                 store.record(_row(by_id[o["run_id"]], o["run_id"], o, campaign), series)
                 finished += 1
                 counts[str(o["status"])] += 1

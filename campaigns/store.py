@@ -190,20 +190,26 @@ class Store:
         except OSError:
             return False
 
-    def record(self, row: dict, series: bytes | None) -> None:
-        """Make one run durable: its time series (a Parquet file's bytes) first, then its journal
-        entry, which records the series' size and SHA-256 (or that it has none)."""
+    def write_series(self, run_id: str, data: bytes) -> dict:
+        """Put one run's time series (a Parquet file's bytes) on disk, durably, and return what its
+        journal entry records of it. Local workers call this themselves, so only a small row
+        crosses their pipe; the coordinator calls it for runs whose bytes come back (Dask)."""
+        d = self.series / f"run_id={run_id}"
+        d.mkdir(exist_ok=True)
+        _atomic_write(d / "part-0.parquet", data)
+        return {"series_bytes": len(data), "series_sha256": hashlib.sha256(data).hexdigest()}
+
+    def record(self, row: dict, series: dict | None) -> None:
+        """Make one run durable: its journal entry, written after its time series (``series``:
+        what ``write_series`` returned, or None for a run without one)."""
         rid = row["run_id"]
-        d = self.series / f"run_id={rid}"
-        if series is not None:
-            d.mkdir(exist_ok=True)
-            _atomic_write(d / "part-0.parquet", series)
-            row = {**row, "series_bytes": len(series), "series_sha256": hashlib.sha256(series).hexdigest()}
-        else:
+        if series is None:
+            d = self.series / f"run_id={rid}"
             (d / "part-0.parquet").unlink(missing_ok=True)  # a rerun without a record leaves no stale one
             with contextlib.suppress(OSError):
                 d.rmdir()
-            row = {**row, "series_bytes": None, "series_sha256": None}
+            series = {"series_bytes": None, "series_sha256": None}
+        row = {**row, **series}
         _atomic_write(self.journal / f"{rid}.json", json.dumps(row, default=_json_default, allow_nan=True).encode())
 
     def forget(self, run_ids) -> None:
