@@ -44,17 +44,28 @@ class FolderInUse(ValueError):
     """Another process holds the output folder's lock."""
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
+def _atomic_write(path: Path, data: bytes, *, sync: bool = True) -> None:
+    """``data`` under ``path``, whole or not at all; ``sync=False`` leaves the fsync to the caller
+    (``_sync``)."""
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     try:
         with open(tmp, "wb") as f:
             f.write(data)
             f.flush()
-            os.fsync(f.fileno())
+            if sync:
+                os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)  # a full disk must not leave half files behind
         raise
+
+
+def _sync(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def _json_default(x):
@@ -191,20 +202,24 @@ class Store:
             return False
 
     def write_series(self, run_id: str, data: bytes) -> dict:
-        """Put one run's time series (a Parquet file's bytes) on disk, durably, and return what its
-        journal entry records of it. Local workers call this themselves, so only a small row
-        crosses their pipe; the coordinator calls it for runs whose bytes come back (Dask)."""
+        """Put one run's time series (a Parquet file's bytes) in place and return what its journal
+        entry records of it; ``record`` makes it durable. Local workers call this themselves, so
+        only a small row crosses their pipe; the coordinator calls it for runs whose bytes come
+        back (Dask)."""
         d = self.series / f"run_id={run_id}"
         d.mkdir(exist_ok=True)
-        _atomic_write(d / "part-0.parquet", data)
+        # the fsync waits for the disk: in ``record``, while the worker runs its next run
+        _atomic_write(d / "part-0.parquet", data, sync=False)
         return {"series_bytes": len(data), "series_sha256": hashlib.sha256(data).hexdigest()}
 
     def record(self, row: dict, series: dict | None) -> None:
-        """Make one run durable: its journal entry, written after its time series (``series``:
-        what ``write_series`` returned, or None for a run without one)."""
+        """Make one run durable: its time series (``series``: what ``write_series`` returned, or
+        None for a run without one) is synced to disk, then its journal entry written and synced."""
         rid = row["run_id"]
-        if series is None:
-            d = self.series / f"run_id={rid}"
+        d = self.series / f"run_id={rid}"
+        if series is not None:
+            _sync(d / "part-0.parquet")
+        else:
             (d / "part-0.parquet").unlink(missing_ok=True)  # a rerun without a record leaves no stale one
             with contextlib.suppress(OSError):
                 d.rmdir()
