@@ -61,7 +61,9 @@ def _worker_main(conn, parent: int, store: Store | None) -> None:
         except (EOFError, OSError):
             return
         if item is None:
-            return
+            # Nothing is left to flush (every series was written and closed before its outcome
+            # was sent), and the interpreter's teardown would hold the campaign's end ~0.5 s.
+            os._exit(0)
         outcome = T.run_task(item)
         if store is not None and (data := outcome.pop("timeseries")) is not None:
             try:
