@@ -209,6 +209,7 @@ def run(campaign: spec.Campaign, out: str | Path, *, workers: int | None = None,
                     rate = (time.monotonic() - started) / finished
                     progress(finished, dict(counts), len(tasks), rate * (len(tasks) - finished))
         finally:
+            store.sync()
             df = _consolidate(store, campaign)
             m = store.manifest() or manifest
             m["invocations"][-1]["finished"] = now()

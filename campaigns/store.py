@@ -7,18 +7,26 @@
     OUT/runs.parquet           one row per run of the campaign, consolidated from the journal
     OUT/.lock                  held by the one process running the campaign
 
-Every file is written to a temporary name, flushed and renamed, so a kill at any moment leaves
-either the old file or the new one. Resuming reads the journal, and checks each time series it
-skips against the size and SHA-256 its journal entry recorded.
+Every file is written to a temporary name and renamed, so a kill at any moment leaves either the
+old file or the new one. A run is finished once its journal entry is written, after its time
+series: from then on a kill -9 of any process cannot lose it (the kernel holds what write()
+returned). Against a power failure or an operating-system crash, the folder's file system is
+synced (syncfs) at least every SYNC_RUNS journaled runs, with every run journaled SYNC_SECONDS or
+more after the last sync, and when the campaign ends: such a crash can cost the runs journaled
+since the last sync, which then run again. It never passes off a damaged run as finished:
+resuming removes the temporary files a kill left, reads the journal, and checks each time series
+it skips against the size and SHA-256 its journal entry recorded.
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import fcntl
 import hashlib
 import json
 import os
+import time
 from collections.abc import Iterator
 from datetime import UTC, datetime
 from pathlib import Path
@@ -28,6 +36,10 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from crtube.controller.metrics import METRICS
 
+# One sync of the whole file system per batch: one syncfs costs what two fsyncs do (a 3 MB
+# series and its entry, ~8 ms here), and a batch of four runs costs little more than one.
+SYNC_RUNS = 8        # the most runs journaled between two syncs: what a power failure can cost
+SYNC_SECONDS = 0.1   # [s] a run journaled this long after the last sync is synced at once
 TIMING_COLUMNS = ("wall_time", "worker_pid")  # how long and where: excluded when results are compared
 _ARROW = {"float": pa.float64(), "int": pa.int64(), "bool": pa.bool_(), "str": pa.string()}
 # The columns every runs.parquet has, whatever the runs' outcomes: (kind, unit).
@@ -45,8 +57,8 @@ class FolderInUse(ValueError):
 
 
 def _atomic_write(path: Path, data: bytes, *, sync: bool = True) -> None:
-    """``data`` under ``path``, whole or not at all; ``sync=False`` leaves the fsync to the caller
-    (``_sync``)."""
+    """``data`` under ``path``, whole or not at all; ``sync=False`` leaves the fsync to the
+    caller's next ``_syncfs``."""
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     try:
         with open(tmp, "wb") as f:
@@ -60,10 +72,19 @@ def _atomic_write(path: Path, data: bytes, *, sync: bool = True) -> None:
         raise
 
 
-def _sync(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
+_SYNCFS = getattr(ctypes.CDLL(None, use_errno=True), "syncfs", None)  # Linux
+
+
+def _syncfs(folder: Path) -> None:
+    """Put everything written on ``folder``'s file system so far on disk, names included."""
+    if _SYNCFS is None:
+        os.sync()  # every file system: more than needed, never less
+        return
+    fd = os.open(folder, os.O_RDONLY)
     try:
-        os.fsync(fd)
+        if _SYNCFS(fd) != 0:
+            err = ctypes.get_errno()
+            raise OSError(err, os.strerror(err), str(folder))
     finally:
         os.close(fd)
 
@@ -109,6 +130,8 @@ class Store:
         self.out = Path(out)
         self.journal = self.out / "journal"
         self.series = self.out / "timeseries"
+        self.unsynced = 0  # runs journaled since the last sync
+        self.synced_at = time.monotonic()
 
     # ---- the folder as a whole ------------------------------------------------------------
 
@@ -175,12 +198,16 @@ class Store:
         return row
 
     def verify(self) -> list[str]:
-        """Before a resume: set aside journal entries that cannot be read, and forget the runs
-        whose time series is missing or differs from what their entry recorded (they run again).
-        Returns one line for each thing it did."""
+        """Before a resume: remove the temporary files of writes a kill cut short, set aside
+        journal entries that cannot be read, and forget the runs whose time series is missing or
+        differs from what their entry recorded (they run again). Returns one line for each entry
+        set aside or run forgotten."""
         notes: list[str] = []
         if not self.journal.is_dir():
             return notes
+        # nothing else writes while we hold the lock: these are no one's
+        for p in [*self.out.glob(".*.tmp*"), *self.journal.glob(".*.tmp*"), *self.series.glob("run_id=*/.*.tmp*")]:
+            p.unlink(missing_ok=True)
         for p in sorted(self.journal.glob("*.json")):
             row = self._read_entry(p)
             if row is None:
@@ -203,29 +230,36 @@ class Store:
 
     def write_series(self, run_id: str, data: bytes) -> dict:
         """Put one run's time series (a Parquet file's bytes) in place and return what its journal
-        entry records of it; ``record`` makes it durable. Local workers call this themselves, so
-        only a small row crosses their pipe; the coordinator calls it for runs whose bytes come
-        back (Dask)."""
+        entry records of it (the sync after the entry puts both on disk). Local workers call this
+        themselves, so only a small row crosses their pipe; the coordinator calls it for runs
+        whose bytes come back (Dask)."""
         d = self.series / f"run_id={run_id}"
         d.mkdir(exist_ok=True)
-        # the fsync waits for the disk: in ``record``, while the worker runs its next run
-        _atomic_write(d / "part-0.parquet", data, sync=False)
+        _atomic_write(d / "part-0.parquet", data, sync=False)  # synced with its journal entry
         return {"series_bytes": len(data), "series_sha256": hashlib.sha256(data).hexdigest()}
 
     def record(self, row: dict, series: dict | None) -> None:
-        """Make one run durable: its time series (``series``: what ``write_series`` returned, or
-        None for a run without one) is synced to disk, then its journal entry written and synced."""
+        """Journal one finished run, whose time series (``series``: what ``write_series``
+        returned, or None for a run without one) is already written; sync as the module says."""
         rid = row["run_id"]
         d = self.series / f"run_id={rid}"
-        if series is not None:
-            _sync(d / "part-0.parquet")
-        else:
+        if series is None:
             (d / "part-0.parquet").unlink(missing_ok=True)  # a rerun without a record leaves no stale one
             with contextlib.suppress(OSError):
                 d.rmdir()
             series = {"series_bytes": None, "series_sha256": None}
         row = {**row, **series}
-        _atomic_write(self.journal / f"{rid}.json", json.dumps(row, default=_json_default, allow_nan=True).encode())
+        _atomic_write(self.journal / f"{rid}.json", json.dumps(row, default=_json_default, allow_nan=True).encode(),
+                      sync=False)
+        self.unsynced += 1
+        if self.unsynced >= SYNC_RUNS or time.monotonic() - self.synced_at >= SYNC_SECONDS:
+            self.sync()
+
+    def sync(self) -> None:
+        """Put every run journaled so far, and its time series, on disk."""
+        if self.unsynced:
+            _syncfs(self.out)
+        self.unsynced, self.synced_at = 0, time.monotonic()
 
     def forget(self, run_ids) -> None:
         """Drop runs from the journal (to run them again: --retry-failed)."""

@@ -4,6 +4,7 @@ errors, a fixed schema and metrics that a run did not reach left empty."""
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import os
 import signal
@@ -18,6 +19,7 @@ import pyarrow.parquet as pq
 import pytest
 from click.testing import CliRunner
 from crtube.campaigns import load, parse, run, status
+from crtube.campaigns import store as store_module
 from crtube.campaigns.store import RUN_COLUMNS, TIMING_COLUMNS, Store
 from crtube.cli.main import cli
 from crtube.controller.metrics import METRICS
@@ -136,6 +138,54 @@ def test_a_bad_journal_entry_is_set_aside_in_one_line(tmp_path, content):
     assert f"{entry} is not a journal entry" in result.output and "Traceback" not in result.output
     assert (entry.parent / (entry.name + ".bad")).read_bytes() == content
     assert status(out)["recorded"] == 2
+
+
+@pytest.mark.campaign
+def test_temporary_files_left_by_a_kill_are_removed_on_resume(tmp_path):
+    path, out = write(tmp_path, QUICK), tmp_path / "out"
+    run(load(path), out, workers=1)
+    part = next((out / "timeseries").glob("run_id=*/part-0.parquet"))
+    litter = [part.with_name(".part-0.parquet.tmp99999"), out / "journal" / ".0123.json.tmp99999",
+              out / ".runs.parquet.tmp99999"]
+    for p in litter:
+        p.write_bytes(b"half a file")
+    again = run(load(path), out, workers=1)
+    assert again.skipped == 2 and [p for p in litter if p.exists()] == []
+
+
+# ---- durability -----------------------------------------------------------------------------
+
+@pytest.mark.campaign
+def test_a_power_failure_can_cost_at_most_the_runs_journaled_since_the_last_sync(tmp_path, monkeypatch):
+    """A kill -9 loses no journaled run (what write() returned, the kernel holds). What a power
+    failure can lose is what was not synced yet: never more than SYNC_RUNS runs, none once the
+    campaign has ended, and a run whose series did not survive runs again (the truncated-series
+    test above)."""
+    events: list[str] = []
+    monkeypatch.setattr(store_module, "_syncfs", lambda folder: events.append("sync"))
+    record = Store.record
+
+    def recording(self, row, series):
+        events.append("run")
+        record(self, row, series)
+
+    monkeypatch.setattr(Store, "record", recording)
+    text = QUICK.replace('"sim.seed" = [0, 1]', '"sim.seed" = {range = [0, 19, 1]}')
+    run(load(write(tmp_path, text)), tmp_path / "out", workers=2)
+    assert events.count("run") == 20 and events[-1] == "sync"
+    unsynced = "".join("r" if e == "run" else " " for e in events).split()
+    assert max(map(len, unsynced)) <= store_module.SYNC_RUNS
+
+
+def test_a_journal_entry_names_the_series_written_before_it(tmp_path):
+    store = Store(tmp_path / "out")
+    store.create("", {"name": "durable"})
+    data = b"PAR1 not really parquet PAR1"
+    store.record({"run_id": "0123", "status": "ok"}, store.write_series("0123", data))
+    store.sync()
+    entry = json.loads((store.journal / "0123.json").read_text())
+    assert entry["series_bytes"] == len(data) and entry["series_sha256"] == hashlib.sha256(data).hexdigest()
+    assert (store.series / "run_id=0123" / "part-0.parquet").read_bytes() == data
 
 
 # ---- provenance and extension ---------------------------------------------------------------
