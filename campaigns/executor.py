@@ -7,11 +7,12 @@ two workers is recorded as failed. A run's time budget (``Task.timeout``) is enf
 loop, which stops with status ``timeout``; a worker that does not answer within twice the budget
 plus HUNG_GRACE (a run stuck outside the loop) is stopped, and the run recorded as ``timeout``.
 
-Given the campaign's store, each worker writes its run's time series itself (durably, before it
-reports) and sends back only the outcome with the series' size and SHA-256: a 1 kHz run's
-record is megabytes, and carrying it through the coordinator's pipe and writing it there
-serialized the pool on one process. The coordinator stays the only writer of the journal,
-the manifest and runs.parquet. (dask_executor.py sends runs to a Dask cluster instead.)
+Given the campaign's store, each worker writes its run's time series itself before it reports,
+and sends back only the outcome with the series' size and SHA-256: a 1 kHz run's record is
+megabytes, and carrying it through the coordinator's pipe and writing it there serialized the
+pool on one process. The coordinator stays the only writer of the journal (whose syncs put the
+series on disk too), the manifest and runs.parquet. (dask_executor.py sends runs to a Dask
+cluster instead.)
 """
 
 from __future__ import annotations
