@@ -54,7 +54,7 @@ BARE = """
 import sys, time, tomllib
 from crtube.campaigns import identity, parse
 from crtube.campaigns.task import Task, run_task
-c = parse(tomllib.loads(sys.stdin.read()))
+c = parse(tomllib.loads(sys.argv[2]))
 tasks = [Task(r.index, identity.run_id(r.scenario), r.scenario, True) for r in c.runs]
 run_task(tasks[0])
 t0 = time.perf_counter()
@@ -83,15 +83,9 @@ def measure(workers: int, runs: int, duration: float, law: str, h: float) -> dic
 def bare(runs: int, duration: float, law: str, h: float) -> float:
     """runs/s of two bare processes running the same work, each its half."""
     text = CAMPAIGN.format(duration=duration, last=runs - 1, law=law, h=h)
-    procs = [subprocess.Popen([sys.executable, "-c", BARE, str(i)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                              text=True) for i in range(2)]
-    for p in procs:
-        p.stdin.write(text)  # type: ignore[union-attr]
-        p.stdin.close()  # type: ignore[union-attr]
-    seconds = [float(p.stdout.read()) for p in procs]  # type: ignore[union-attr]
-    for p in procs:
-        p.wait()
-    return runs / max(seconds)
+    procs = [subprocess.Popen([sys.executable, "-c", BARE, str(i), text], stdout=subprocess.PIPE, text=True)
+             for i in range(2)]
+    return runs / max(float(p.communicate()[0]) for p in procs)
 
 
 def _echo(conn) -> None:
