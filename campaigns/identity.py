@@ -41,8 +41,8 @@ def scenario_key(scenario) -> dict:
         ref["path"] = Path(ref["path"]).name
         ref["sha256"] = hashlib.sha256(p.read_bytes()).hexdigest()
     d["reference"] = ref
-    if d["plant"].get("fmu"):
-        user = scenario.plant_fmu()
+    user = scenario.plant_fmu()  # a user's FMU or the rod plant: by content, not by path
+    if user is not None:
         d["plant"] = {**d["plant"], "fmu": user.name, "fmu_sha256": user.checksum}
     d.pop("name", None)
     return d

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
+from crtube.fmu import rod_variables
 
 from . import scenario_args
 from .errors import reported_errors
@@ -15,9 +16,6 @@ def fmu() -> None:
     """The plant FMUs (ContinuumRobot.fmu, the discretised rod ContinuumRobot_rodN.fmu)."""
 
 
-ROD_DEFAULT_SEGMENTS = 5
-
-
 @fmu.command("build")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
               help="Folder to write the FMU into (ContinuumRobot.fmu, or ContinuumRobot_rodN.fmu).")
@@ -26,14 +24,15 @@ ROD_DEFAULT_SEGMENTS = 5
 @click.option("--model", type=click.Choice(["cc", "rod"]), default="cc", show_default=True,
               help="cc: the two-DoF constant-curvature plant; rod: the backbone as a discretised rod.")
 @click.option("--segments", type=int, default=None,
-              help=f"rod: rigid segments N per section (default {ROD_DEFAULT_SEGMENTS}); one FMU per N.")
+              help=f"rod: rigid segments N per section (default {rod_variables.DEFAULT_SEGMENTS}); one FMU per N.")
 def build_cmd(out_dir: Path, fmi_version: str, model: str, segments: int | None) -> None:
     """Compile a plant FMU from crtube's C sources for use in other FMI tools."""
     from crtube.fmu import build
     with reported_errors():
         if model == "cc" and segments is not None:
             raise ValueError("--segments: only for --model rod (the cc plant has no segments)")
-        spec = build.rod_spec(ROD_DEFAULT_SEGMENTS if segments is None else segments) if model == "rod" else build.PLANT
+        n = rod_variables.DEFAULT_SEGMENTS if segments is None else segments
+        spec = build.rod_spec(n) if model == "rod" else build.PLANT
         click.echo(build.build_fmu(out_dir, fmi_version=int(fmi_version), spec=spec))
 
 

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from crtube.fmu import variables
+from crtube.fmu import loader, rod_variables, variables
 
 from . import disturbances, law, nominal, plant_map, plugins, references
 from .fields import (
@@ -63,6 +63,8 @@ MAX_NOISE_SAMPLES = 10**7         # per noise source (16 bytes each)
 MAX_DELAY_STEPS = 10**7           # the delay line holds 32 bytes a step
 MAX_RECORD_BYTES = 2 * 2**30      # the time series a run holds in memory
 MAX_SEED = 2**63 - 1
+ROD_SEGMENTS = rod_variables.DEFAULT_SEGMENTS
+ROD_RHO_L = rod_variables.RHO_L_DEFAULT
 
 
 def _components(path: str, value, f: Field) -> None:
@@ -146,6 +148,11 @@ FIELDS: tuple[Field, ...] = (
     Field(C, "k_ph", NUMBER, "rad/s2", 300.0, "robust: set-valued part of the implicit sliding step, as an "
           "acceleration (docs/controller.md: why 300)", ge=0),
     *(_plant_field("plant", v) for v in variables.PLANT_PARAMETERS),
+    Field("plant", "model", CHOICE, None, "cc", "crtube's own plant: constant curvature, or the backbone as a rod "
+          "of rigid segments (docs/rod-plant.md), whose parameters are the fields above and rho_l", choices=("cc", "rod")),
+    Field("plant", "segments", WHOLE, None, ROD_SEGMENTS, "rod: rigid segments N per section",
+          ge=rod_variables.SEGMENT_RANGE[0], le=rod_variables.SEGMENT_RANGE[1]),
+    Field("plant", "rho_l", NUMBER, "kg/m", ROD_RHO_L, "rod: backbone mass per length", gt=0),
     Field("plant", "fmu", FILE, None, "", "a plant FMU of your own (FMI 2.0 or 3.0) instead of crtube's; a relative "
           "path is the scenario's (campaign's) folder's; the fields above are then not taken"),
     Field("plant", "map", NAMES, None, {}, "with plant.fmu: the FMU's variable for each of crtube's signals "
@@ -186,7 +193,8 @@ del C, D, S
 SECTIONS = ("reference", "controller", "plant", "mismatch", "model", "disturbances", "initial", "sim")
 # these hold every field, at its default unless given; the others only what was given
 RESOLVED = ("controller", "disturbances", "initial", "sim")
-PLANT_FMU_KEYS = ("fmu", "map", "parameters")  # the plant section's fields that are not crtube's own plant's
+# The plant section's fields that choose the plant rather than set the built-in one's parameters
+PLANT_CHOICE_KEYS = ("model", "segments", "rho_l", "fmu", "map", "parameters")
 BY_SECTION = index(FIELDS)  # section -> name -> Field
 
 
@@ -448,8 +456,8 @@ class Scenario:
         return np.array(self.initial["theta"], dtype=float) - yr
 
     def _own_plant(self) -> dict:
-        """The given values of crtube's own plant's parameters (not plant.fmu, map, parameters)."""
-        return {k: v for k, v in self.plant.items() if k not in PLANT_FMU_KEYS}
+        """The given values of crtube's own plant's parameters (not plant.fmu, model, ...)."""
+        return {k: v for k, v in self.plant.items() if k not in PLANT_CHOICE_KEYS}
 
     def plant_parameters(self) -> dict:
         p = {**nominal.DEFAULTS, **self._own_plant()}
@@ -462,34 +470,58 @@ class Scenario:
         return {**nominal.DEFAULTS, **self._own_plant(), **self.model}
 
     def plant_fmu(self) -> plant_map.PlantFMU | None:
-        """The user's plant FMU (plant.fmu) resolved against its model description, or None for
-        crtube's own."""
+        """The plant FMU the loops run when it is not the built-in constant-curvature one: a user's
+        (plant.fmu) or the discretised rod (plant.model = "rod"), resolved against its model
+        description; None for the built-in plant."""
+        if self.plant.get("model", "cc") == "rod":
+            from .jit import cache_root
+            n = int(self.plant.get("segments", ROD_SEGMENTS))
+            path = loader.rod_fmu(n, cache_root() / "fmus")
+            values: dict[str, Any] = {**self.plant_parameters(), "rho_l": self.plant.get("rho_l", ROD_RHO_L),
+                                      "theta1_start": self.initial["theta"][0],
+                                      "theta2_start": self.initial["theta"][1]}
+            if self.sim["interface"] == "CoSimulation":  # sim.substeps means what it means for the built-in plant
+                values["max_step"] = self.sim["h"] / self.sim["substeps"]
+            return plant_map.resolve(str(path), None, {}, values, self.sim["interface"])
         if not self.plant.get("fmu"):
             return None
         return plant_map.resolve(self.plant["fmu"], self.base_dir, self.plant.get("map", {}),
                                  self.plant.get("parameters", {}), self.sim["interface"])
 
     def _check_plant_fmu(self) -> None:
-        """What a user's plant FMU cannot take, refused naming the field."""
-        if not self.plant.get("fmu"):
-            for key in PLANT_FMU_KEYS[1:]:
+        """What a plant FMU other than the built-in one cannot take, refused naming the field."""
+        model, user_fmu = self.plant.get("model", "cc"), self.plant.get("fmu")
+        if model != "rod":
+            for key in ("segments", "rho_l"):
+                if key in self.plant:
+                    raise ValueError(f'plant.{key}: only with plant.model = "rod"')
+        if not user_fmu:
+            for key in ("map", "parameters"):
                 if self.plant.get(key):
                     raise ValueError(f"plant.{key}: only with plant.fmu (crtube's own plant takes plant.l1, ...)")
+        if model == "rod":
+            if user_fmu:
+                raise ValueError('plant.model: "rod" is crtube\'s own rod plant; plant.fmu names another')
+            if any(w != 0 for w in self.initial["omega"]):
+                raise ValueError(f"initial.omega: {self.initial['omega']!r}: the rod plant starts at rest (its "
+                                 "sections' bending spread evenly over their joints)")
+        elif not user_fmu:
             return
-        own = sorted(self._own_plant())
-        if own:
-            raise ValueError(f"plant.{own[0]}: sets crtube's own plant, which plant.fmu replaces; set the FMU's "
-                             "parameters in plant.parameters (and the law's model in model.*)")
-        scaled = sorted(k for k, v in self.mismatch.items() if v != 1.0)
-        if scaled:
-            raise ValueError(f"mismatch.{scaled[0]}: scales crtube's own plant; with plant.fmu set the FMU's "
-                             "parameters in plant.parameters")
+        else:
+            own = sorted(self._own_plant())
+            if own:
+                raise ValueError(f"plant.{own[0]}: sets crtube's own plant, which plant.fmu replaces; set the FMU's "
+                                 "parameters in plant.parameters (and the law's model in model.*)")
+            scaled = sorted(k for k, v in self.mismatch.items() if v != 1.0)
+            if scaled:
+                raise ValueError(f"mismatch.{scaled[0]}: scales crtube's own plant; with plant.fmu set the FMU's "
+                                 "parameters in plant.parameters")
         user = self.plant_fmu()
         assert user is not None
         method = self.sim["method"]
         if method == "continuous":
-            raise ValueError(f"sim.method: the continuous path runs crtube's own plant only; {user.name} runs "
-                             'on "fast" or "fmpy"')
+            raise ValueError(f"sim.method: the continuous path runs crtube's constant-curvature plant only; {user.name} "
+                             'runs on "fast" or "fmpy"')
         if method == "fast" and user.fmi_version != "2.0":
             raise ValueError(f'sim.method: the fast path runs FMI 2.0 plants; {user.name} is FMI {user.fmi_version}: '
                              'use sim.method = "fmpy"')

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import atexit
 import functools
+import os
 import shutil
 import sys
 import tempfile
@@ -49,6 +50,24 @@ def fmu_path() -> Path:
     except (build.BuildError, OSError) as exc:
         raise FMUNotAvailable(f"crtube: {FMU_PATH} {why} and rebuilding failed ({exc}); "
                               "run `pip install .` (or `pip install -e .`) again") from None
+
+
+@functools.cache
+def rod_fmu(segments: int, folder: Path) -> Path:
+    """The discretised-rod plant of ``segments`` segments per section, built once per version of its
+    sources into ``folder``/<source checksum>/ (workers of one campaign may race to build it: each
+    builds in a folder of its own and the first rename wins)."""
+    spec = build.rod_spec(segments)
+    target = folder / build.source_checksum(spec)[:16]
+    path = target / spec.fmu_name
+    if not path.exists():
+        target.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=".build-", dir=target))
+        try:
+            os.replace(build.build_fmu(tmp, spec=spec), path)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+    return path
 
 
 @functools.cache

@@ -15,6 +15,7 @@ except ImportError:
     import variables as V  # type: ignore[no-redef]
 
 MODEL_NAME = "ContinuumRobotN"
+DEFAULT_SEGMENTS = 5  # what `crtube fmu build --model rod` and plant.model = "rod" take by default
 SEGMENT_RANGE = (1, 100)  # per section; 100 makes 400 states, an O(N^3) Cholesky of 200 joints per derivative
 
 # A 3 mm steel wire (the default I = pi d^4/64 and E of steel), 7850 kg/m3: rho_l = 7850 pi (1.5e-3)^2.

@@ -203,3 +203,31 @@ def test_crtube_fmu_check(arm):
     assert own.exit_code == 0 and "ModelExchange: yes, 4 continuous states" in own.output
     bad = CliRunner().invoke(cli, ["fmu", "check", str(arm), "--map", "theta1"])
     assert bad.exit_code == 2 and "--map: expected SIGNAL=VARIABLE" in bad.output
+
+
+def test_the_rod_plant_runs_in_the_loop_and_says_what_it_cannot_take():
+    """plant.model = "rod" builds ContinuumRobot_rodN.fmu once and runs it through the mapping with
+    the built-in plant's parameters; N = 1 is close enough to constant curvature for the robust law."""
+    rod = paper_case(1).with_overrides(['plant.model="rod"', "plant.segments=1", 'controller.law="robust"',
+                                        "sim.h=1e-4"])
+    user = rod.plant_fmu()
+    assert user is not None and user.name == "ContinuumRobot_rod1.fmu" and user.n_states == 4
+    r = simulate(rod, duration=0.5)
+    assert r.status == "ok", r.message
+    heavier = rod.with_overrides(["plant.rho_l=0.2"])
+    assert identity.run_id(heavier) != identity.run_id(rod)
+    assert np.abs(simulate(heavier, duration=0.5).to_pandas().u1 - r.to_pandas().u1).max() > 1e-6
+    for setting, message in [
+        ("plant.segments=3", 'plant.segments: only with plant.model = "rod"'),
+        ("plant.rho_l=0.1", 'plant.rho_l: only with plant.model = "rod"'),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            paper_case(1).with_overrides([setting])
+    for setting, message in [
+        ("initial.omega=[0.1, 0.0]", "initial.omega: .* the rod plant starts at rest"),
+        ("plant.segments=101", "plant.segments: 101 must be <= 100"),
+        (f'plant.fmu="{fmu_path()}"', 'plant.model: "rod" is crtube\'s own rod plant'),
+        ('sim.method="continuous"', "sim.method: the continuous path runs crtube's constant-curvature plant only"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            rod.with_overrides([setting])
