@@ -34,9 +34,9 @@ except ImportError:
 
 HERE = Path(__file__).resolve().parent
 C_DIR = HERE / "c"
-C_COMMON = ("robot.c", "fmu_core.c", "instance.c")
+C_COMMON = ("robot.c", "robot_plant.c", "fmu_core.c", "plant_instance.c")
 C_GLUE = {2: "fmi2_glue.c", 3: "fmi3_glue.c"}
-C_HEADERS = ("robot.h", "fmu_core.h", "instance.h")
+C_HEADERS = ("robot.h", "plant_physics.h", "fmu_core.h", "instance.h")
 FMI_VERSIONS = tuple(C_GLUE)
 
 
@@ -76,7 +76,8 @@ class ModelSpec:
 
 
 PLANT = ModelSpec(V.MODEL_NAME, V.MODEL_NAME, "Planar two-section cable-driven continuum robot (constant curvature), crtube",
-                  V.VARIABLES, V.STATES, V.UNITS, C_COMMON, C_HEADERS, ("variables.py",), V.MODEL_NAME)
+                  V.VARIABLES, V.STATES, V.UNITS, C_COMMON, C_HEADERS, ("variables.py",), V.MODEL_NAME,
+                  (("CRT_WORK_SIZE", 1),))  # robot.c needs no scratch memory
 
 
 def rod_spec(segments: int) -> ModelSpec:
@@ -84,9 +85,11 @@ def rod_spec(segments: int) -> ModelSpec:
     return ModelSpec(f"ContinuumRobot_rod{segments}", R.MODEL_NAME,
                      f"Planar two-section cable-driven continuum robot, backbone as a discretised rod of N = {segments} "
                      "segments per section, crtube",
-                     R.variables(segments), R.states(segments), R.UNITS, ("rod.c", "fmu_core.c", "rod_instance.c"),
-                     ("rod.h", "fmu_core.h", "instance.h"), ("variables.py", "rod_variables.py"),
-                     f"{R.MODEL_NAME}:{segments}", (("ROD_SEGMENTS", segments),))
+                     R.variables(segments), R.states(segments), R.UNITS,
+                     ("rod.c", "rod_plant.c", "fmu_core.c", "plant_instance.c"),
+                     ("rod.h", "plant_physics.h", "fmu_core.h", "instance.h"), ("variables.py", "rod_variables.py"),
+                     f"{R.MODEL_NAME}:{segments}",
+                     (("ROD_SEGMENTS", segments), ("CRT_WORK_SIZE", R.work_size(segments))))
 
 
 def c_sources(fmi_version: int, spec: ModelSpec = PLANT) -> tuple[str, ...]:

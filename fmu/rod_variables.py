@@ -45,6 +45,11 @@ def states(segments: int) -> tuple[str, ...]:
     return q + qd
 
 
+def work_size(segments: int) -> int:
+    """Doubles of scratch memory rod.c needs: its ROD_WORK_SIZE(N), which rod_plant.c checks."""
+    return 4 * segments * segments + 36 * segments
+
+
 def default_max_step(segments: int) -> float:
     return MAX_STEP_N2 / segments**2
 

@@ -166,7 +166,7 @@ def check_parameter(name: str, value) -> str | None:
     """None if ``value`` is acceptable for the plant or solver parameter ``name``, else what is
     wrong with it ("must be > 0", "is not finite", ...), for the caller to prefix with name and value.
 
-    These are the checks of fmi2ExitInitializationMode (instance.c), from the same bounds.
+    These are the checks of fmi2ExitInitializationMode (plant_instance.c), from the same bounds.
     """
     v = next((p for p in PLANT_PARAMETERS + SOLVER_PARAMETERS if p.name == name), None)
     if v is None:

@@ -34,7 +34,7 @@ typedef fmi3Instance Inst;
 typedef fmi2Component Inst;
 #endif
 
-/* instance.c's state begins with the reals in value-reference order, then the integers and
+/* plant_instance.c's state begins with the reals in value-reference order, then the integers and
  * the two cache flags: only the targeted cases below rely on it. */
 #define AT_REAL(vr) (sizeof(FmuStateHeader) + (vr) * sizeof(double))
 #define AT_INTEGER(k) (AT_REAL(CRT_N_REAL) + (k) * sizeof(int))

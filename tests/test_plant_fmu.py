@@ -119,7 +119,7 @@ def test_completed_integrator_step_is_called_only_when_the_fmu_needs_it(tmp_path
     ({"plant": {"parameters": {"substeps": 2.5}}}, "plant.parameters.substeps: 2.5 is not a finite Integer value"),
     ({"plant": {"l1": 0.2}}, "plant.l1: sets crtube's own plant, which plant.fmu replaces"),
     ({"mismatch": {"E": 0.98}}, "mismatch.E: scales crtube's own plant"),
-    ({"sim": {"method": "continuous"}}, "sim.method: the continuous path runs crtube's own plant only"),
+    ({"sim": {"method": "continuous"}}, "sim.method: the continuous path runs crtube's constant-curvature plant only"),
     ({"sim": {"interface": "ModelExchange"}}, "sim.interface: TwoLinkArm.fmu has no ModelExchange interface"),
     ({"disturbances": {"components": {"push": {"kind": "tip_step", "amplitude": 0.1, "time": 0.1}}}},
      "disturbances.components.push: a tip force needs the plant's F_tip_x, F_tip_z inputs"),

@@ -3,7 +3,7 @@
  * Only the FMI 2.0 API lives here: its types, the importer's callbacks (all memory comes from
  * them), the varargs logger and the function names. Modes, logging, instantiation and FMU
  * states are fmu_core.c, shared with the FMI 3.0 interface; a model's values and checks are
- * the functions of instance.h (the plant's instance.c, the controller's ctl_instance.c).
+ * the functions of instance.h (the plants' plant_instance.c, the controller's ctl_instance.c).
  */
 #include <string.h>
 

@@ -1,7 +1,7 @@
 /* FMI 3.0 Model Exchange and Co-Simulation interface.
  *
  * Only the FMI 3.0 API: types, the logMessage callback and the function names, over the same
- * instance core (fmu_core.c) and model (instance.h: the plant's instance.c and robot.c, or the
+ * instance core (fmu_core.c) and model (instance.h: the plant's plant_instance.c and its physics, or the
  * controller's ctl_instance.c) as the FMI 2.0 interface. FMI 3.0
  * has no memory callbacks, so memory comes from calloc/free. Clocks, configuration mode,
  * event mode in Co-Simulation and scheduled execution are not supported: those calls return

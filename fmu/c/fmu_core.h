@@ -2,7 +2,7 @@
  * which calls each mode allows, logging, instantiation and freeing through the importer's
  * memory functions, and FMU-state snapshots that are validated field by field when restored.
  *
- * A model (instance.c for the plant) describes itself by an FmuModel: its instance struct
+ * A model (plant_instance.c for the plants) describes itself by an FmuModel: its instance struct
  * begins with an FmuCore, and the plain-data part of it that an FMU state holds is given by
  * offset and size. fmi2_glue.c and fmi3_glue.c convert each API's types and callbacks to
  * these. Status values equal both fmi2Status and fmi3Status (OK 0, Warning 1, Discard 2,

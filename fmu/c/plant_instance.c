@@ -1,22 +1,21 @@
-/* The discretised-rod plant's instance behind both FMI versions (instance.h): its values, the
- * parameter and input checks, derivatives, outputs and the co-simulation step, with the
- * behaviour on bad input of the two-DoF plant's instance.c (docs/fmu.md, docs/rod-plant.md).
- * N = ROD_SEGMENTS is fixed at build time, in the generated header; the physics is rod.c. */
+/* A plant's instance behind both FMI versions (instance.h): its values, the parameter and input
+ * checks, derivatives, outputs and the co-simulation step, the same for every plant; the plant's
+ * physics comes through plant_physics.h (robot_plant.c, rod_plant.c) and its variables through
+ * the generated crtube_variables.h. The mode machine, logging and FMU states are the
+ * model-independent fmu_core.c. See docs/fmu.md. */
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
 
 #include "crtube_variables.h"
 #include "instance.h"
-#include "rod.h"
+#include "plant_physics.h"
 
 #if defined(__clang__)
 #pragma clang fp contract(off)
 #elif defined(__GNUC__)
 #pragma GCC optimize("fp-contract=off")
 #endif
-
-#define N_JOINTS (2 * ROD_SEGMENTS)
 
 /* Everything an FMU state holds of the plant: plain data, no pointers. */
 typedef struct {
@@ -28,24 +27,10 @@ typedef struct {
 typedef struct {
     FmuCore core; /* first: the FmuCore* the glue holds is a Plant* */
     PlantState s;
-    double work[ROD_WORK_SIZE(ROD_SEGMENTS)]; /* rod.c's scratch memory, not part of a state */
+    double work[CRT_WORK_SIZE]; /* the physics' scratch memory, not part of a state */
 } Plant;
 
 static PlantState *state_of(FmuCore *c) { return &((Plant *)c)->s; }
-
-static RodParams params_of(const PlantState *s) {
-    const double *r = s->r;
-    RodParams p = {ROD_SEGMENTS, r[VR_l1], r[VR_l2], r[VR_m1], r[VR_m2], r[VR_rho_l], r[VR_E], r[VR_I],
-                   r[VR_J1], r[VR_J2], r[VR_g], r[VR_b1], r[VR_b2], s->i[VR_mounting - CRT_INTEGER_VR0]};
-    return p;
-}
-
-static void forces_of(const PlantState *s, double tau[2], double F_tip[2]) {
-    tau[0] = s->r[VR_tau1] + s->r[VR_d1];
-    tau[1] = s->r[VR_tau2] + s->r[VR_d2];
-    F_tip[0] = s->r[VR_F_tip_x];
-    F_tip[1] = s->r[VR_F_tip_z];
-}
 
 static void states_of(const PlantState *s, double x[CRT_N_STATES]) {
     for (int k = 0; k < CRT_N_STATES; k++) x[k] = s->r[CRT_STATE_VR[k]];
@@ -67,46 +52,35 @@ static Status update_derivatives(FmuCore *c, const char *fn) {
     Plant *pl = (Plant *)c;
     PlantState *s = &pl->s;
     if (s->derivatives_valid) return ST_OK;
-    RodParams p = params_of(s);
-    double x[CRT_N_STATES], acc[N_JOINTS], tau[2], F[2];
+    double x[CRT_N_STATES], dx[CRT_N_STATES];
     states_of(s, x);
-    forces_of(s, tau, F);
-    int bad = rod_acceleration(&p, x, x + N_JOINTS, tau, F, acc, pl->work) != 0;
-    for (int k = 0; k < N_JOINTS; k++) bad |= !isfinite(acc[k]);
+    int bad = plant_derivatives(s->r, s->i, x, dx, pl->work) != 0;
+    for (int k = 0; k < CRT_N_STATES; k++) bad |= !isfinite(dx[k]);
     if (bad) {
         double th[2], om[2];
-        rod_sections(&p, x, x + N_JOINTS, th, om);
+        plant_sections(s->r, s->i, x, th, om);
         return fmu_fail(c, "%s: accelerations not finite at theta1 = %.16g, theta2 = %.16g, omega1 = %.16g, "
                            "omega2 = %.16g", fn, th[0], th[1], om[0], om[1]);
     }
-    for (int k = 0; k < N_JOINTS; k++) {
-        s->r[CRT_DERIVATIVE_VR[k]] = x[N_JOINTS + k];
-        s->r[CRT_DERIVATIVE_VR[N_JOINTS + k]] = acc[k];
-    }
+    for (int k = 0; k < CRT_N_STATES; k++) s->r[CRT_DERIVATIVE_VR[k]] = dx[k];
     s->derivatives_valid = 1;
     return ST_OK;
 }
 
-static void update_outputs(PlantState *s) {
+static void update_outputs(Plant *pl) {
+    PlantState *s = &pl->s;
     if (s->outputs_valid) return;
-    RodParams p = params_of(s);
-    double *r = s->r, x[CRT_N_STATES], th[2], om[2];
+    double x[CRT_N_STATES];
     states_of(s, x);
-    rod_sections(&p, x, x + N_JOINTS, th, om);
-    r[VR_theta1] = th[0];
-    r[VR_theta2] = th[1];
-    r[VR_omega1] = om[0];
-    r[VR_omega2] = om[1];
-    rod_tip(&p, x, &r[VR_x_tip], &r[VR_z_tip]);
-    r[VR_E_kin] = rod_kinetic_energy(&p, x, x + N_JOINTS);
-    r[VR_E_pot] = rod_potential_energy(&p, x);
+    plant_outputs(s->r, s->i, x, pl->work);
     s->outputs_valid = 1;
 }
 
 /* ---- parameter bounds and FMU-state validation ------------------------------------------ */
 
-/* The bounds of rod_variables.py, generated into CRT_BOUNDS; real values are known to be finite.
- * Writes the first violation, e.g. "rho_l = 0 must be > 0", to why. */
+/* The bounds of the variable table (fmu/variables.py, rod_variables.py), generated into
+ * CRT_BOUNDS; real values are known to be finite. Writes the first violation, e.g.
+ * "l1 = 0 must be > 0", to why. */
 static int bounds_problem(const PlantState *s, char *why, size_t n) {
     for (size_t k = 0; k < CRT_N_BOUNDED; k++) {
         const CrtBound *b = &CRT_BOUNDS[k];
@@ -189,9 +163,7 @@ Status model_exit_initialization(FmuCore *c, const char *fn) {
     /* On failure the instance stays in initialization mode, so the parameter can be corrected. */
     if (check_parameters(c, fn) != ST_OK) return ST_ERROR;
     PlantState *s = state_of(c);
-    /* theta_i_start bends section i evenly (constant curvature) on top of the joints' start values. */
-    const double per_joint[2] = {s->r[VR_theta1_start] / ROD_SEGMENTS, s->r[VR_theta2_start] / ROD_SEGMENTS};
-    for (int k = 0; k < N_JOINTS; k++) s->r[CRT_STATE_VR[k]] += per_joint[k >= ROD_SEGMENTS];
+    plant_initialized(s->r, s->i);
     invalidate(s);
     return update_derivatives(c, fn);
 }
@@ -209,7 +181,7 @@ Status model_get_reals(FmuCore *c, const unsigned vr[], size_t n, double values[
         if (check_vr(c, vr[k], 0, CRT_N_REAL, fn) != ST_OK) return ST_ERROR;
         int kind = CRT_REAL_KIND[vr[k]];
         if (kind == KIND_DERIVATIVE && update_derivatives(c, fn) != ST_OK) return ST_ERROR;
-        if (kind == KIND_OUTPUT) update_outputs(s);
+        if (kind == KIND_OUTPUT) update_outputs((Plant *)c);
         values[k] = s->r[vr[k]];
     }
     return ST_OK;
@@ -334,16 +306,14 @@ Status model_do_step(FmuCore *c, double t0, double h, const char *fn) {
     if (!(ratio <= 1e9)) return fmu_fail(c, "%s: communicationStepSize/max_step = %g sub-steps is too many", fn, ratio);
     int n = (int)ceil(ratio * (1.0 - 1e-12));
     if (n < 1) n = 1;
-    double dt = h / n, x[CRT_N_STATES], tau[2], F[2];
+    double dt = h / n, x[CRT_N_STATES];
     states_of(s, x);
-    forces_of(s, tau, F);
-    RodParams p = params_of(s);
-    int done = rod_rk4(&p, x, tau, F, dt, n, pl->work);
+    int done = plant_rk4(s->r, s->i, x, dt, n, pl->work);
     for (int k = 0; k < CRT_N_STATES; k++) s->r[CRT_STATE_VR[k]] = x[k];
     invalidate(s);
     if (done < n) {
         double th[2], om[2];
-        rod_sections(&p, x, x + N_JOINTS, th, om);
+        plant_sections(s->r, s->i, x, th, om);
         s->r[VR_time] = t0 + done * dt;
         c->last_successful_time = s->r[VR_time];
         c->mode = MODE_STEP_FAILED;

@@ -1,0 +1,62 @@
+/* The two-DoF constant-curvature plant's physics (robot.c) behind the shared instance
+ * (plant_physics.h). */
+#include "crtube_variables.h"
+#include "plant_physics.h"
+#include "robot.h"
+
+#if defined(__clang__)
+#pragma clang fp contract(off)
+#elif defined(__GNUC__)
+#pragma GCC optimize("fp-contract=off")
+#endif
+
+static RobotParams params_of(const double *r, const int *i) {
+    RobotParams p = {r[VR_l1], r[VR_l2], r[VR_m1], r[VR_m2], r[VR_E], r[VR_I], r[VR_J1], r[VR_J2],
+                     r[VR_g], r[VR_b1], r[VR_b2], i[VR_mounting - CRT_INTEGER_VR0]};
+    return p;
+}
+
+/* The joint torques tau + d and the tip force (F_tip_x, F_tip_z). */
+static void forces_of(const double *r, double F[2], double tip[2]) {
+    F[0] = r[VR_tau1] + r[VR_d1];
+    F[1] = r[VR_tau2] + r[VR_d2];
+    tip[0] = r[VR_F_tip_x];
+    tip[1] = r[VR_F_tip_z];
+}
+
+int plant_derivatives(const double *r, const int *i, const double x[], double dx[], double *work) {
+    (void)work;
+    RobotParams p = params_of(r, i);
+    double F[2], tip[2];
+    forces_of(r, F, tip);
+    dx[0] = x[2];
+    dx[1] = x[3];
+    return robot_acceleration(&p, x, x + 2, F, tip, dx + 2);
+}
+
+void plant_outputs(double *r, const int *i, const double x[], double *work) {
+    (void)work;
+    RobotParams p = params_of(r, i);
+    robot_tip(&p, x, &r[VR_x_tip], &r[VR_z_tip]);
+    r[VR_E_kin] = robot_kinetic_energy(&p, x, x + 2);
+    r[VR_E_pot] = robot_potential_energy(&p, x);
+}
+
+int plant_rk4(const double *r, const int *i, double x[], double dt, int n, double *work) {
+    (void)work;
+    RobotParams p = params_of(r, i);
+    double F[2], tip[2];
+    forces_of(r, F, tip);
+    return robot_rk4(&p, x, F, tip, dt, n);
+}
+
+void plant_sections(const double *r, const int *i, const double x[], double theta[2], double omega[2]) {
+    (void)r;
+    (void)i;
+    theta[0] = x[0], theta[1] = x[1], omega[0] = x[2], omega[1] = x[3];
+}
+
+void plant_initialized(double *r, const int *i) {
+    (void)r;
+    (void)i;
+}

@@ -1,0 +1,70 @@
+/* The discretised-rod plant's physics (rod.c) behind the shared instance (plant_physics.h).
+ * N = ROD_SEGMENTS is fixed at build time, in the generated header. */
+#include "crtube_variables.h"
+#include "plant_physics.h"
+#include "rod.h"
+
+#if defined(__clang__)
+#pragma clang fp contract(off)
+#elif defined(__GNUC__)
+#pragma GCC optimize("fp-contract=off")
+#endif
+
+#define N_JOINTS (2 * ROD_SEGMENTS)
+
+/* The build sizes the instance's scratch memory (CRT_WORK_SIZE) for rod.c's needs. */
+typedef char work_size_is_rods[CRT_WORK_SIZE >= ROD_WORK_SIZE(ROD_SEGMENTS) ? 1 : -1];
+
+static RodParams params_of(const double *r, const int *i) {
+    RodParams p = {ROD_SEGMENTS, r[VR_l1], r[VR_l2], r[VR_m1], r[VR_m2], r[VR_rho_l], r[VR_E], r[VR_I],
+                   r[VR_J1], r[VR_J2], r[VR_g], r[VR_b1], r[VR_b2], i[VR_mounting - CRT_INTEGER_VR0]};
+    return p;
+}
+
+static void forces_of(const double *r, double tau[2], double F_tip[2]) {
+    tau[0] = r[VR_tau1] + r[VR_d1];
+    tau[1] = r[VR_tau2] + r[VR_d2];
+    F_tip[0] = r[VR_F_tip_x];
+    F_tip[1] = r[VR_F_tip_z];
+}
+
+int plant_derivatives(const double *r, const int *i, const double x[], double dx[], double *work) {
+    RodParams p = params_of(r, i);
+    double tau[2], F[2];
+    forces_of(r, tau, F);
+    for (int k = 0; k < N_JOINTS; k++) dx[k] = x[N_JOINTS + k];
+    return rod_acceleration(&p, x, x + N_JOINTS, tau, F, dx + N_JOINTS, work);
+}
+
+void plant_outputs(double *r, const int *i, const double x[], double *work) {
+    (void)work;
+    RodParams p = params_of(r, i);
+    double th[2], om[2];
+    rod_sections(&p, x, x + N_JOINTS, th, om);
+    r[VR_theta1] = th[0];
+    r[VR_theta2] = th[1];
+    r[VR_omega1] = om[0];
+    r[VR_omega2] = om[1];
+    rod_tip(&p, x, &r[VR_x_tip], &r[VR_z_tip]);
+    r[VR_E_kin] = rod_kinetic_energy(&p, x, x + N_JOINTS);
+    r[VR_E_pot] = rod_potential_energy(&p, x);
+}
+
+int plant_rk4(const double *r, const int *i, double x[], double dt, int n, double *work) {
+    RodParams p = params_of(r, i);
+    double tau[2], F[2];
+    forces_of(r, tau, F);
+    return rod_rk4(&p, x, tau, F, dt, n, work);
+}
+
+void plant_sections(const double *r, const int *i, const double x[], double theta[2], double omega[2]) {
+    RodParams p = params_of(r, i);
+    rod_sections(&p, x, x + N_JOINTS, theta, omega);
+}
+
+void plant_initialized(double *r, const int *i) {
+    (void)i;
+    /* theta_i_start bends section i evenly (constant curvature) on top of the joints' start values. */
+    const double per_joint[2] = {r[VR_theta1_start] / ROD_SEGMENTS, r[VR_theta2_start] / ROD_SEGMENTS};
+    for (int k = 0; k < N_JOINTS; k++) r[CRT_STATE_VR[k]] += per_joint[k >= ROD_SEGMENTS];
+}
