@@ -4,6 +4,7 @@ the mapping like any user's FMU, which must give exactly what the built-in path 
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 import sys
@@ -139,20 +140,24 @@ def test_a_missing_or_broken_fmu_is_one_line(tmp_path, arm):
         paper_case(1).with_overrides(['plant.map.theta1="q1"'])
 
 
-def test_the_fmus_content_enters_the_run_id_and_a_relative_path_is_the_campaign_files(tmp_path, arm):
-    shutil.copy(arm, tmp_path / "Arm.fmu")
-    text = textwrap.dedent("""
+def arm_campaign(duration: float, laws: list[str], hs: list[float]) -> str:
+    """A campaign beside Arm.fmu (a relative path): the arm on Co-Simulation, laws x h."""
+    return textwrap.dedent(f"""
         [base.plant]
         fmu = "Arm.fmu"
-        map = { theta1 = "q1", theta2 = "q2", omega1 = "w1", omega2 = "w2", tau1 = "u1", tau2 = "u2" }
+        map = {{ theta1 = "q1", theta2 = "q2", omega1 = "w1", omega2 = "w2", tau1 = "u1", tau2 = "u2" }}
         [base.sim]
         interface = "CoSimulation"
-        duration = 0.2
+        duration = {duration}
         [grid]
-        "controller.law" = ["robust", "proposed"]
-        "sim.h" = [5e-4, 2.5e-4]
+        "controller.law" = {json.dumps(laws)}
+        "sim.h" = {json.dumps(hs)}
     """)
-    (tmp_path / "c.toml").write_text(text)
+
+
+def test_the_fmus_content_enters_the_run_id_and_a_relative_path_is_the_campaign_files(tmp_path, arm):
+    shutil.copy(arm, tmp_path / "Arm.fmu")
+    (tmp_path / "c.toml").write_text(arm_campaign(0.2, ["robust", "proposed"], [5e-4, 2.5e-4]))
     c = load(tmp_path / "c.toml")
     rid = identity.run_id(c.runs[0].scenario)
     # the same entries zipped anew (other timestamps, no compression): another file, the same identity
@@ -173,17 +178,7 @@ def test_the_fmus_content_enters_the_run_id_and_a_relative_path_is_the_campaign_
 @pytest.mark.campaign
 def test_a_campaign_on_a_user_fmu_with_two_workers(tmp_path, arm):
     shutil.copy(arm, tmp_path / "Arm.fmu")
-    (tmp_path / "c.toml").write_text(textwrap.dedent("""
-        [base.plant]
-        fmu = "Arm.fmu"
-        map = { theta1 = "q1", theta2 = "q2", omega1 = "w1", omega2 = "w2", tau1 = "u1", tau2 = "u2" }
-        [base.sim]
-        interface = "CoSimulation"
-        duration = 0.3
-        [grid]
-        "controller.law" = ["robust"]
-        "sim.h" = [1e-3, 5e-4, 2.5e-4, 1e-4]
-    """))
+    (tmp_path / "c.toml").write_text(arm_campaign(0.3, ["robust"], [1e-3, 5e-4, 2.5e-4, 1e-4]))
     out = run(load(tmp_path / "c.toml"), tmp_path / "out", workers=2)
     assert out.exit_code() == 0 and out.total == 4
     assert set(out.runs.status) == {"ok"} and out.runs["worker_pid"].nunique() == 2
