@@ -30,7 +30,8 @@ from . import task as T
 from .store import Store
 
 KILLS_BEFORE_FAILED = 2
-HUNG_GRACE = 60.0  # [s] beyond twice a run's budget: start-up, compilation, encoding
+# [s] beyond twice a run's budget: start-up, compilation (over 60 s seen on a loaded two-core machine), encoding
+HUNG_GRACE = 180.0
 STARTUP_FAILURES = 3  # workers that die before reporting ready: the installation is broken
 
 

@@ -58,10 +58,10 @@ def test_every_field_has_a_type_a_description_and_a_default_its_own_check_accept
 
 def test_plant_and_model_fields_are_the_fmus_parameter_table():
     for section in ("plant", "model"):
-        fields = {k: f for k, f in scenario.BY_SECTION[section].items() if k not in scenario.PLANT_FMU_KEYS}
+        fields = {k: f for k, f in scenario.BY_SECTION[section].items() if k not in scenario.PLANT_CHOICE_KEYS}
         assert list(fields) == [v.name for v in variables.PLANT_PARAMETERS]
         assert {k: f.unit for k, f in fields.items()} == {v.name: v.unit for v in variables.PLANT_PARAMETERS}
-    own = {k: v for k, v in scenario.defaults_for("plant").items() if k not in scenario.PLANT_FMU_KEYS}
+    own = {k: v for k, v in scenario.defaults_for("plant").items() if k not in scenario.PLANT_CHOICE_KEYS}
     assert own == variables.parameter_defaults() == scenario.defaults_for("model")
     assert scenario.MISMATCH_KEYS == tuple(scenario.BY_SECTION["mismatch"])
 
