@@ -1,7 +1,7 @@
 """What a result depends on, as checksums: the run id and the provenance stored beside it.
 
-run_id = SHA-256 of the canonical resolved scenario (a user table's or plant FMU's content, not
-its path), the built-in FMU's content checksum and crtube's code checksum, and for a plug-in law
+run_id = SHA-256 of the canonical resolved scenario (a user table's, plant FMU's or controller
+FMU's content, not its path), the built-in FMU's content checksum and crtube's code checksum, and for a plug-in law
 its identity (package, package version, the law's declared version). An edited install therefore never
 resumes into runs of another build. The noise seed derives from the run id.
 """
@@ -44,6 +44,9 @@ def scenario_key(scenario) -> dict:
     if d["plant"].get("fmu"):
         user = scenario.plant_fmu()
         d["plant"] = {**d["plant"], "fmu": user.name, "fmu_sha256": user.checksum}
+    if d["controller"].get("fmu"):
+        ctl = scenario.controller_fmu()
+        d["controller"] = {**d["controller"], "fmu": ctl.name, "fmu_sha256": ctl.checksum}
     d.pop("name", None)
     return d
 

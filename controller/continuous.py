@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 from scipy.integrate import solve_ivp
 
-from . import engine, law, plant, plugins, references
+from . import controller_fmu, engine, law, plant, plugins, references
 from .jit import hot
 from .layouts import Law, Memory, Monitor, Param
 from .result import Result
@@ -93,6 +93,8 @@ def integrate(prep: engine.Prepared, *, method: str = "LSODA", rtol: float = 1e-
     sc = prep.scenario
     if int(prep.cp[Param.law]) == Law.external:
         raise ValueError(plugins.continuous_refused(sc.controller["law"]))
+    if prep.controller_fmu is not None:
+        raise ValueError(controller_fmu.continuous_refused(prep.controller_fmu.name))
     started = _time.perf_counter()
     fmu = plant.start("ModelExchange", prep.plant, prep.x0, prep.h / prep.substeps)
     fns = plant.library().functions

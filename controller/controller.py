@@ -18,6 +18,8 @@ from .scenario import Scenario
 
 class Controller:
     def __init__(self, scenario: Scenario):
+        if scenario.controller["fmu"]:
+            raise ValueError("controller.fmu: Controller runs crtube's built-in laws; the FMU is run by simulate()")
         self.scenario = scenario
         self.cp = scenario.controller_vector()
         self.mp = scenario.model_vector()

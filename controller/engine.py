@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import law, metrics, plugins, references
+from . import controller_fmu, law, metrics, plugins, references
 from .jit import hot, hot_loop
 from .layouts import (
     REC_FORCES,
@@ -51,6 +51,7 @@ class Prepared:
         self.mp = sc.model_vector()
         self.plant = sc.plant_parameters()
         self.plant_fmu = sc.plant_fmu()   # None: crtube's own plant
+        self.controller_fmu = sc.controller_fmu()   # None: a law of crtube's or a plug-in law
         sim = sc.sim
         self.h = float(sim["h"])
         self.n_steps = round(sim["duration"] / self.h)
@@ -70,6 +71,8 @@ class Prepared:
 
     def memory(self) -> np.ndarray:
         name = self.scenario.controller["law"]
+        if self.controller_fmu is not None:
+            return np.zeros(0)  # the FMU keeps its own
         return np.zeros(plugins.load(name).cls.state_size if plugins.is_plugin(name) else memory_size(self.neurons))
 
     def record(self) -> np.ndarray:
@@ -165,10 +168,11 @@ def fill_inputs(inputs, sel, fold, u, d):
 
 
 @hot
-def controller_side(k, h, x, cp, mp, ref, dist, mem, ext, ws, judge):
+def controller_side(k, h, x, cp, mp, ref, dist, mem, ext, ctl, ws, judge):
     """Reference, measurement, control, saturation, disturbance and metrics at t_k = k h.
     Returns Stop.torque_not_finite when u is not finite (nothing is sent to the plant then), or
-    Stop.law_failed when a plug-in law (``ext``, plugins.External) returns nonzero."""
+    Stop.law_failed when a plug-in law (``ext``, plugins.External) returns nonzero or a call of
+    the controller FMU (``ctl``, controller_fmu.Calls) does not return OK."""
     t = k * h
     references.evaluate_at(ref, t, ws.yr, ws.dyr, ws.ddyr)
     # the measurement is the state `delay` samples ago, plus noise on its own time base
@@ -182,9 +186,15 @@ def controller_side(k, h, x, cp, mp, ref, dist, mem, ext, ws, judge):
     for i in range(2):
         th[i] = hist[old, i] + _interp(dist.theta, dist.meas_dt, t, i)
         om[i] = hist[old, 2 + i] + _interp(dist.omega, dist.meas_dt, t, i)
-    if int(cp[Param.law]) == Law.external:
+    code = int(cp[Param.law])
+    if code == Law.external:
         if plugins.control(ext, cp, mp, h, t, ws.meas, ws.yr, ws.dyr, ws.ddyr, mem, ws.u, ws.mon, dist.u_max) != 0:
             return Stop.law_failed
+        u1, u2 = ws.u[0], ws.u[1]
+    elif code == Law.fmu:
+        stop = controller_fmu.control(ctl, cp, t, ws.meas, ws.yr, ws.dyr, ws.ddyr, ws.u, ws.mon, dist.u_max)
+        if stop != Stop.completed:
+            return stop
         u1, u2 = ws.u[0], ws.u[1]
     else:
         u1, u2 = law.control(cp, mp, h, t, th, om, ws.yr, ws.dyr, ws.ddyr, mem, ws.phi, ws.rates, ws.mon, True,
@@ -259,7 +269,7 @@ def seconds(fns, ts):
 
 @hot_loop
 def loop(fns, comp, me, n_steps, h, substeps, x, xs, vr_in, sel, fold, vr_x, completed, cp, mp, ref, dist, mem, ext,
-         ws, judge, rec, rec_every, budget):
+         ctl, ws, judge, rec, rec_every, budget):
     """The sampled-data loop: returns (Stop code, the step it stopped at). ``budget`` [s] of
     wall time counts from here, after compilation: past it the loop stops with Stop.timeout.
 
@@ -267,15 +277,18 @@ def loop(fns, comp, me, n_steps, h, substeps, x, xs, vr_in, sel, fold, vr_x, com
     the ME plant's continuous states, which RK4 steps (the built-in plant's are x itself);
     vr_in, sel, fold say which of crtube's inputs the FMU takes (fill_inputs); ``completed``
     calls fmi2CompletedIntegratorStep after each RK4 step, for an FMU that needs it. ``ext``
-    (plugins.External) is the plug-in law the loop calls when cp's law is Law.external."""
+    (plugins.External) is the plug-in law the loop calls when cp's law is Law.external, ``ctl``
+    (controller_fmu.Calls) the controller FMU when it is Law.fmu: its inputs are set and its
+    torque read in controller_side, its doStep(t_k, h) follows the plant's step."""
     n = int(cp[Param.neurons])
+    fmu_law = int(cp[Param.law]) == Law.fmu
     dt = h / substeps
     inputs = ws.inputs
     deadline = seconds(fns, ws.timespec) + budget
     for k in range(n_steps + 1):
         if k % CLOCK_EVERY == CLOCK_EVERY - 1 and seconds(fns, ws.timespec) > deadline:
             return Stop.timeout, k
-        stop = controller_side(k, h, x, cp, mp, ref, dist, mem, ext, ws, judge)
+        stop = controller_side(k, h, x, cp, mp, ref, dist, mem, ext, ctl, ws, judge)
         if k % rec_every == 0:
             record_row(rec, k // rec_every, k * h, x, ws, mem, n)
         if stop != Stop.completed:
@@ -310,4 +323,6 @@ def loop(fns, comp, me, n_steps, h, substeps, x, xs, vr_in, sel, fold, vr_x, com
                 return Stop.fmu_error, k
             if beyond_limit(x):
                 return Stop.state_diverged, k + 1
+        if fmu_law and controller_fmu.advance(ctl, t, h) != Stop.completed:
+            return Stop.law_failed, k
     return Stop.completed, n_steps

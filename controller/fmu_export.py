@@ -40,6 +40,9 @@ def export_controller(out_dir: str | Path, scenario: Scenario, *, fmi_version: i
     if plugins.is_plugin(scenario.controller["law"]):
         raise ValueError(f"controller.law: the controller FMU holds the built-in laws only, not plug-in law "
                          f"{scenario.controller['law']!r}")
+    if scenario.controller["fmu"]:
+        raise ValueError(f"controller.fmu: the scenario's controller is already an FMU ({scenario.controller['fmu']}); "
+                         "the controller FMU holds the built-in laws")
     if not python:
         return fmu_native.export(out_dir, scenario, fmi_version)
     if fmi_version != 2:

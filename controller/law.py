@@ -14,7 +14,8 @@ from . import nominal
 from .jit import hot
 from .layouts import Boundary, Law, Memory, Monitor, Param
 
-LAWS = {law.name: law for law in Law if law != Law.external}  # the built-in laws, by their scenario names
+# the built-in laws, by their scenario names (not a plug-in law's or a controller FMU's code)
+LAWS = {law.name: law for law in Law if law not in (Law.external, Law.fmu)}
 BOUNDARIES = {b.name: b for b in Boundary}
 PARAMS = tuple(Param.__members__)
 MONITOR = tuple(Monitor.__members__)

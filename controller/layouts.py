@@ -20,6 +20,7 @@ class Law(IntEnum):
     pt_smc = 5
     robust = 6  # the paper's structure with a disturbance observer and an implicit sliding step
     external = 7  # a plug-in law from another package, called through its C function (controller/plugins.py)
+    fmu = 8  # a co-simulation FMU as the controller, stepped beside the plant (controller/controller_fmu.py)
 
 
 class Boundary(IntEnum):

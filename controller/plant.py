@@ -24,6 +24,7 @@ from crtube.fmu import loader
 from crtube.fmu.variables import FORCES, STATES
 
 if TYPE_CHECKING:
+    from .controller_fmu import ControllerFMU
     from .plant_map import PlantFMU
 
 FMI_OK = 0
@@ -93,18 +94,18 @@ def builtin_checksum() -> str:
 def unzip_dir(path: str, checksum: str) -> Path:
     """A user's FMU extracted once for this process (removed at exit); ``checksum`` keys the copy."""
     import fmpy
-    target = Path(tempfile.mkdtemp(prefix="crtube-plant-"))
+    target = Path(tempfile.mkdtemp(prefix="crtube-fmu-"))
     atexit.register(shutil.rmtree, target, True)
     fmpy.extract(path, str(target))
     return target
 
 
-def _binary(directory: Path, model_identifier: str, fmi_version: str) -> Path:
+def _binary(directory: Path, model_identifier: str, fmi_version: str, field: str) -> Path:
     import fmpy
     platform = fmpy.platform if fmi_version == "2.0" else fmpy.platform_tuple
     path = directory / "binaries" / platform / (model_identifier + fmpy.sharedLibraryExtension)
     if not path.exists():
-        raise ValueError(f"plant.fmu: it has no binary for this platform ({path.relative_to(directory)})")
+        raise ValueError(f"{field}: it has no binary for this platform ({path.relative_to(directory)})")
     return path
 
 
@@ -121,9 +122,9 @@ def _bind(call: str, cdll: ctypes.CDLL):
         return PROTOTYPES[call](_refuse)
 
 
-def library(user: PlantFMU | None = None) -> PlantLibrary:
-    """The binary of the built-in plant, or of a user's FMI 2.0 plant, loaded once for the life
-    of the process."""
+def library(user: PlantFMU | ControllerFMU | None = None, field: str = "plant.fmu") -> PlantLibrary:
+    """The binary of the built-in plant, or of a user's FMI 2.0 FMU (a plant, or the controller
+    FMU: ``field`` names it in a refusal), loaded once for the life of the process."""
     key = builtin_checksum() if user is None else user.checksum
     with _LOCK:
         lib = _LIBRARIES.get(key)
@@ -131,7 +132,7 @@ def library(user: PlantFMU | None = None) -> PlantLibrary:
             if user is None:
                 binary = next((loader.unzip_dir() / "binaries").glob("*/ContinuumRobot.*"))
             else:
-                binary = _binary(unzip_dir(user.path, user.checksum), user.model_identifier, user.fmi_version)
+                binary = _binary(unzip_dir(user.path, user.checksum), user.model_identifier, user.fmi_version, field)
             cdll = ctypes.CDLL(str(binary))
             functions = FunctionTable(**{k: _bind(k, cdll) for k in PROTOTYPES}, clock_gettime=_clock_gettime)
             lib = _LIBRARIES[key] = PlantLibrary(key, cdll, functions)
@@ -185,31 +186,8 @@ def start_user(user: PlantFMU, x0) -> tuple[Any, np.ndarray, np.ndarray]:
     """This thread's fmpy instance of a user's plant FMU, initialised with its parameters and,
     where it lets crtube set them, the initial (theta, omega); ready to step. Returns the instance,
     the measured (theta, omega) it starts from and (ME) its continuous states."""
-    key = f"{user.interface}:{user.checksum}"
-    fmu = _PER_THREAD.by_interface.get(key)
+    fmu, setters = initialising(user, "crtube-plant")
     fmi3 = user.fmi_version == "3.0"
-    if fmu is not None:
-        from fmpy.fmi1 import FMICallException
-        try:
-            fmu.reset()
-        except FMICallException:  # an FMU that cannot reset gets a new instance
-            fmu.freeInstance()
-            fmu = None
-    if fmu is None:
-        fmu = _instantiate_user(user)
-        _PER_THREAD.by_interface[key] = fmu
-        with _LOCK:
-            _ALL.append(fmu)
-    if fmi3:
-        fmu.enterInitializationMode(startTime=0.0)
-    else:
-        fmu.setupExperiment(startTime=0.0)
-        fmu.enterInitializationMode()
-    setters = {"Real": fmu.setFloat64 if fmi3 else fmu.setReal, "Float64": getattr(fmu, "setFloat64", None),
-               "Integer": getattr(fmu, "setInteger", None), "Int32": getattr(fmu, "setInt32", None),
-               "Boolean": fmu.setBoolean}
-    for vr, type_name, value in user.parameters:
-        setters[type_name]([vr], [value])
     measured = [user.vr[n] for n in STATES]
     if user.settable_initial:
         setters["Real"](measured, [float(v) for v in x0])
@@ -230,12 +208,46 @@ def start_user(user: PlantFMU, x0) -> tuple[Any, np.ndarray, np.ndarray]:
     return fmu, x, xs
 
 
-def _instantiate_user(user: PlantFMU):
+def initialising(user: PlantFMU | ControllerFMU, instance_name: str) -> tuple[Any, dict]:
+    """This thread's fmpy instance of a user's FMU (a plant, or the controller FMU), reset, in
+    initialisation mode at t = 0 with its own parameters set; and its setters by type name, for
+    the caller to set what else it starts from before fmi2ExitInitializationMode.
+
+    An instance is reused between runs of one thread, as the built-in plant's is (start)."""
+    key = f"{instance_name}:{user.interface}:{user.checksum}"
+    fmu = _PER_THREAD.by_interface.get(key)
+    fmi3 = user.fmi_version == "3.0"
+    if fmu is not None:
+        from fmpy.fmi1 import FMICallException
+        try:
+            fmu.reset()
+        except FMICallException:  # an FMU that cannot reset gets a new instance
+            fmu.freeInstance()
+            fmu = None
+    if fmu is None:
+        fmu = _instantiate_user(user, instance_name)
+        _PER_THREAD.by_interface[key] = fmu
+        with _LOCK:
+            _ALL.append(fmu)
+    if fmi3:
+        fmu.enterInitializationMode(startTime=0.0)
+    else:
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+    setters = {"Real": fmu.setFloat64 if fmi3 else fmu.setReal, "Float64": getattr(fmu, "setFloat64", None),
+               "Integer": getattr(fmu, "setInteger", None), "Int32": getattr(fmu, "setInt32", None),
+               "Boolean": fmu.setBoolean}
+    for vr, type_name, value in user.parameters:
+        setters[type_name]([vr], [value])
+    return fmu, setters
+
+
+def _instantiate_user(user: PlantFMU | ControllerFMU, instance_name: str):
     from fmpy import fmi2, fmi3
     module, kind = (fmi3, "FMU3") if user.fmi_version == "3.0" else (fmi2, "FMU2")
     cls = getattr(module, kind + ("Model" if user.interface == "ModelExchange" else "Slave"))
     fmu = cls(guid=user.guid, unzipDirectory=str(unzip_dir(user.path, user.checksum)),
-              modelIdentifier=user.model_identifier, instanceName="crtube-plant")
+              modelIdentifier=user.model_identifier, instanceName=instance_name)
     fmu.instantiate()
     return fmu
 

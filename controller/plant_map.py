@@ -68,16 +68,71 @@ def _read(path: str, mtime_ns: int, size: int):
     return fmpy.read_model_description(path, validate=False), fmu_checksum(path)
 
 
-def describe(path: Path):
-    """The model description and checksum of the FMU at ``path``, or ValueError naming plant.fmu."""
+def describe(path: Path, field: str = "plant.fmu"):
+    """The model description and checksum of the FMU at ``path``, or ValueError naming ``field``."""
     try:
         st = os.stat(path)
     except OSError as exc:
-        raise ValueError(f"plant.fmu: {path}: {exc.strerror or exc}") from None
+        raise ValueError(f"{field}: {path}: {exc.strerror or exc}") from None
     try:
         return _read(str(path.resolve()), st.st_mtime_ns, st.st_size)
     except Exception as exc:  # noqa: BLE001 - fmpy raises plain Exceptions for a bad archive or XML
-        raise ValueError(f"plant.fmu: {path.name} is not a readable FMU ({str(exc).splitlines()[0]})") from None
+        raise ValueError(f"{field}: {path.name} is not a readable FMU ({str(exc).splitlines()[0]})") from None
+
+
+def fmi_interface(md, name: str, interface: str, field: str, interface_field: str, role: str):
+    """The model description's ``interface`` ("ModelExchange" or "CoSimulation") of an FMI 2.0 or
+    3.0 FMU, or ValueError naming ``field`` (another FMI version) or ``interface_field`` (no such
+    interface); ``role`` says what crtube runs ("plants")."""
+    if md.fmiVersion not in ("2.0", "3.0"):
+        raise ValueError(f"{field}: {name} is FMI {md.fmiVersion}; crtube runs FMI 2.0 and 3.0 {role}")
+    kind = md.modelExchange if interface == "ModelExchange" else md.coSimulation
+    if kind is None:
+        have = [i for i, k in (("ModelExchange", md.modelExchange), ("CoSimulation", md.coSimulation)) if k]
+        raise ValueError(f"{interface_field}: {name} has no {interface} interface (it has {', '.join(have) or 'none'})")
+    return kind
+
+
+def real_variable(by_name: dict, where: str, name: str, var_name, wanted: tuple[str, ...]):
+    """The FMU's variable ``var_name`` for the signal at ``where`` (plant.map.theta1): a real of
+    one of the causalities ``wanted``, or None when it has no such variable; ValueError naming
+    ``where`` for a variable of another type or causality."""
+    if not isinstance(var_name, str):
+        raise ValueError(f"{where}: expected the name of a variable of {name}, got {var_name!r}")
+    v = by_name.get(var_name)
+    if v is None:
+        return None
+    if v.type not in REAL_TYPES:
+        raise ValueError(f"{where}: {var_name!r} of {name} is {v.type}, not a real")
+    if v.causality not in wanted:
+        raise ValueError(f"{where}: {var_name!r} of {name} has causality {v.causality}, "
+                         f"expected {' or '.join(wanted)}")
+    return v
+
+
+def parameter_values(by_name: dict, where: str, name: str, parameters: dict) -> tuple:
+    """The FMU's own parameters ``parameters`` (name -> value) as (value reference, type name,
+    value), in the order given; ValueError naming ``where``.KEY for one the FMU does not have or
+    cannot take."""
+    params = []
+    for key, value in parameters.items():
+        v = by_name.get(key)
+        field = f"{where}.{key}"
+        if v is None:
+            raise ValueError(f"{field}: {name} has no variable {key!r}")
+        if v.causality not in ("parameter", "input") or v.variability == "constant":
+            raise ValueError(f"{field}: {key!r} of {name} has causality {v.causality}, variability {v.variability}; "
+                             "expected a parameter")
+        kind_of = PARAMETER_TYPES.get(v.type)
+        if kind_of is None:
+            raise ValueError(f"{field}: {key!r} of {name} is {v.type}; crtube sets reals, integers and booleans")
+        if kind_of is bool and not isinstance(value, bool) or kind_of is not bool and (
+                isinstance(value, bool) or not isinstance(value, int | float)):
+            raise ValueError(f"{field}: {value!r} is not a {v.type} value")
+        if kind_of is int and value != int(value) or isinstance(value, float) and not math.isfinite(value):
+            raise ValueError(f"{field}: {value!r} is not a finite {v.type} value")
+        params.append((v.valueReference, v.type, kind_of(value)))
+    return tuple(params)
 
 
 def resolve(path: str, base_dir: str | None, mapping: dict, parameters: dict, interface: str) -> PlantFMU:
@@ -87,12 +142,7 @@ def resolve(path: str, base_dir: str | None, mapping: dict, parameters: dict, in
     p = resolve_path(path, base_dir)
     md, checksum = describe(p)
     name = p.name
-    if md.fmiVersion not in ("2.0", "3.0"):
-        raise ValueError(f"plant.fmu: {name} is FMI {md.fmiVersion}; crtube runs FMI 2.0 and 3.0 plants")
-    kind = md.modelExchange if interface == "ModelExchange" else md.coSimulation
-    if kind is None:
-        have = [i for i, k in (("ModelExchange", md.modelExchange), ("CoSimulation", md.coSimulation)) if k]
-        raise ValueError(f"sim.interface: {name} has no {interface} interface (it has {', '.join(have) or 'none'})")
+    kind = fmi_interface(md, name, interface, "plant.fmu", "sim.interface", "plants")
     if interface == "ModelExchange" and (md.numberOfEventIndicators or 0) > 0:
         raise ValueError(f"plant.fmu: {name} declares {md.numberOfEventIndicators} event indicators; crtube's "
                          "masters do not handle state events yet (use its CoSimulation interface)")
@@ -103,50 +153,26 @@ def resolve(path: str, base_dir: str | None, mapping: dict, parameters: dict, in
     vr, names = {}, {}
     for signal in SIGNALS:
         var_name = mapping.get(signal, signal)
-        if not isinstance(var_name, str):
-            raise ValueError(f"plant.map.{signal}: expected the name of a variable of {name}, got {var_name!r}")
-        v = by_name.get(var_name)
+        wanted = ("input",) if signal in DRIVEN + DISTURBANCES else READABLE
+        v = real_variable(by_name, f"plant.map.{signal}", name, var_name, wanted)
         if v is None:
             if signal in REQUIRED or signal in mapping:
                 raise ValueError(f"plant.map.{signal}: {name} has no variable {var_name!r}")
             continue
-        if v.type not in REAL_TYPES:
-            raise ValueError(f"plant.map.{signal}: {var_name!r} of {name} is {v.type}, not a real")
-        wanted = ("input",) if signal in DRIVEN + DISTURBANCES else READABLE
-        if v.causality not in wanted:
-            raise ValueError(f"plant.map.{signal}: {var_name!r} of {name} has causality {v.causality}, "
-                             f"expected {' or '.join(wanted)}")
         vr[signal], names[signal] = v.valueReference, var_name
     for pair in (("d1", "d2"), ("F_tip_x", "F_tip_z")):
         if (pair[0] in vr) != (pair[1] in vr):
             present, missing = pair if pair[0] in vr else pair[::-1]
             raise ValueError(f"plant.map.{missing}: {name} has {names[present]!r} for {present} but nothing for "
                              f"{missing}; map both or neither")
-    params = []
-    for key, value in parameters.items():
-        v = by_name.get(key)
-        where = f"plant.parameters.{key}"
-        if v is None:
-            raise ValueError(f"{where}: {name} has no variable {key!r}")
-        if v.causality not in ("parameter", "input") or v.variability == "constant":
-            raise ValueError(f"{where}: {key!r} of {name} has causality {v.causality}, variability {v.variability}; "
-                             "expected a parameter")
-        kind_of = PARAMETER_TYPES.get(v.type)
-        if kind_of is None:
-            raise ValueError(f"{where}: {key!r} of {name} is {v.type}; crtube sets reals, integers and booleans")
-        if kind_of is bool and not isinstance(value, bool) or kind_of is not bool and (
-                isinstance(value, bool) or not isinstance(value, int | float)):
-            raise ValueError(f"{where}: {value!r} is not a {v.type} value")
-        if kind_of is int and value != int(value) or isinstance(value, float) and not math.isfinite(value):
-            raise ValueError(f"{where}: {value!r} is not a finite {v.type} value")
-        params.append((v.valueReference, v.type, kind_of(value)))
+    params = parameter_values(by_name, "plant.parameters", name, parameters)
     settable = all(by_name[names[s]].start is not None and by_name[names[s]].variability != "constant"
                    for s in MEASURED)
     return PlantFMU(str(p.resolve()), name, checksum, md.fmiVersion, md.guid, kind.modelIdentifier, interface,
                     len(md.derivatives) if interface == "ModelExchange" else 0,
                     # fmpy reads FMI 2.0's completedIntegratorStepNotNeeded into needsCompletedIntegratorStep too
                     interface == "ModelExchange" and getattr(kind, "needsCompletedIntegratorStep", True),
-                    vr, names, tuple(params), settable)
+                    vr, names, params, settable)
 
 
 @dataclass(frozen=True)

@@ -230,6 +230,16 @@ def control(ext, cp, mp, h, t, meas, yr, dyr, ddyr, mem, u, mon, u_max):
     code = ext.step(t, h, meas.ctypes.data, r.ctypes.data, ext.params.ctypes.data, mp.ctypes.data,
                     mem.ctypes.data, u.ctypes.data)
     ext.code[0] = code
+    judge(cp, t, meas, yr, u, mon, u_max)
+    return code
+
+
+@hot
+def judge(cp, t, meas, yr, u, mon, u_max):
+    """What crtube computes for a law whose internals it does not see (a plug-in law, a
+    controller FMU): the tube and the errors into ``mon`` from the reference and the measurement
+    alone, the built-in laws' internals (z, s, mu) as NaN, and the torques ``u`` saturated at
+    u_max when finite."""
     for i in range(2):
         law.tube_monitor(cp, i, t, meas[i] - yr[i], mon)
         mon[Monitor.z1 + i] = math.nan
@@ -238,7 +248,6 @@ def control(ext, cp, mp, h, t, meas, yr, dyr, ddyr, mem, u, mon, u_max):
     # non-finite torques are left as they are: the loop withholds them (min/max would hide a NaN)
     if math.isfinite(u[0]) and math.isfinite(u[1]):
         u[0], u[1] = min(max(u[0], -u_max), u_max), min(max(u[1], -u_max), u_max)
-    return code
 
 
 class PythonStep:

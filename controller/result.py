@@ -15,6 +15,7 @@ UNITS = {"t": "s", "yr1": "rad", "yr2": "rad", "dyr1": "rad/s", "dyr2": "rad/s",
          "b_lo2": "rad", "b_hi2": "rad", "eps1": "1", "eps2": "1", "z1": "1", "z2": "1", "s1": "1/s", "s2": "1/s",
          "mu": "1/s", "violated1": "1", "violated2": "1", "u1": "N.m", "u2": "N.m", "d1": "N.m", "d2": "N.m"}
 BUILT_IN = "built-in"  # law_path of a built-in law; a plug-in law's is "cfunc" (compiled) or "python" (slow)
+CONTROLLER_FMU = "fmu"  # law_path of a run whose controller is an FMU (controller.fmu)
 
 
 class Result:

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from crtube.fmu import variables
 
-from . import disturbances, law, nominal, plant_map, plugins, references
+from . import controller_fmu, disturbances, law, nominal, plant_map, plugins, references
 from .fields import (
     CHOICE,
     FILE,
@@ -107,6 +107,12 @@ FIELDS: tuple[Field, ...] = (
           bounds_doc="one of " + ", ".join(f'"{name}"' for name in law.LAWS) + ", or a plug-in law's registered name"),
     Field(C, "params", NUMBER_TABLE, None, {}, "a plug-in law's own parameters by name (the law's defaults for "
           "those left out); empty for the built-in laws"),
+    Field(C, "fmu", FILE, None, "", "a co-simulation FMU (FMI 2.0 or 3.0) as the controller instead of a law "
+          "([extending](extending.md#a-controller-fmu)); a relative path is the scenario's (campaign's) folder's; "
+          "controller.law is then only a label"),
+    Field(C, "fmu_map", NAMES, None, {}, "with controller.fmu: the FMU's variable for each of crtube's controller "
+          f"signals ({', '.join(controller_fmu.SIGNALS)}); a signal left out is the variable of its own name"),
+    Field(C, "fmu_parameters", VALUES, None, {}, "with controller.fmu: the FMU's own parameters, by name"),
     Field(C, "boundary", CHOICE, None, "tube", "the paper's monotone tube or a classic funnel",
           choices=tuple(law.BOUNDARIES)),
     Field(C, "Tp", NUMBER, "s", 0.25, "prescribed time: mu = sigma/(Tp - t) before it, delta after", gt=0),
@@ -334,9 +340,12 @@ class Scenario:
             check_fields(section, table(section, getattr(self, section)), BY_SECTION[section],
                          complete=section in RESOLVED)
         self._check_plant_fmu()
+        self._check_controller_fmu()
         c, sim = self.controller, self.sim
         h = sim["h"]
-        if plugins.is_plugin(c["law"]):
+        if c["fmu"]:
+            pass  # checked above; the built-in laws' guards below are not the FMU's
+        elif plugins.is_plugin(c["law"]):
             problem = plugins.params_problem(c["law"], c["params"])
             if problem:
                 raise ValueError(problem)
@@ -347,7 +356,7 @@ class Scenario:
                              "has fields of its own (docs/scenario.md)")
         elif not h < c["Tp"]:
             raise ValueError(f"sim.h: {h!r} must be smaller than controller.Tp = {c['Tp']!r}")
-        if c["law"] in ("proposed", "no_rl", "no_tube", "const_mu"):
+        if c["law"] in ("proposed", "no_rl", "no_tube", "const_mu") and not c["fmu"]:
             # the explicit sampled s-loop s' = (1 - h (2 mu + gamma)) s is stable only for h (2 mu + gamma) < 2,
             # with mu's largest value: its cap before Tp, delta after it (const_mu: mu_const throughout)
             g = (c["gamma_a"] + c["gamma_c"]) / 2
@@ -374,6 +383,8 @@ class Scenario:
     def warnings(self) -> list[str]:
         """One line for each setting that runs but is known to serve badly (docs/robustness.md)."""
         c, d, out = self.controller, self.disturbances, []
+        if c["fmu"]:
+            return out  # what follows is known of crtube's own laws
         disturbed = (any(v != 1.0 for v in self.mismatch.values()) or d["sines"] or d["steps"]
                      or d["torque_noise"] > 0 or d.get("components"))
         if c["law"] == "proposed" and c["delta"] <= 1.0 and disturbed:
@@ -498,6 +509,38 @@ class Scenario:
             raise ValueError(f"disturbances.components.{tips[0]}: a tip force needs the plant's F_tip_x, F_tip_z "
                              f"inputs, which {user.name} does not have (plant.map)")
 
+    def controller_fmu(self) -> controller_fmu.ControllerFMU | None:
+        """The controller FMU (controller.fmu) resolved against its model description, or None
+        for a law."""
+        c = self.controller
+        if not c.get("fmu"):
+            return None
+        return controller_fmu.resolve(c["fmu"], self.base_dir, c["fmu_map"], c["fmu_parameters"])
+
+    def _check_controller_fmu(self) -> None:
+        """What a controller FMU cannot take, refused naming the field."""
+        c = self.controller
+        if not c["fmu"]:
+            for key in ("fmu_map", "fmu_parameters"):
+                if c[key]:
+                    raise ValueError(f"controller.{key}: only with controller.fmu")
+            return
+        if plugins.is_plugin(c["law"]):
+            raise ValueError(f"controller.law: plug-in law {c['law']!r} cannot run beside controller.fmu, which is "
+                             "the controller; leave controller.law at a built-in law's name (a label) or drop "
+                             "controller.fmu")
+        if c["params"]:
+            raise ValueError("controller.params: a plug-in law's parameters; the controller FMU's own are "
+                             "controller.fmu_parameters")
+        ctl = self.controller_fmu()
+        assert ctl is not None
+        method = self.sim["method"]
+        if method == "continuous":
+            raise ValueError(controller_fmu.continuous_refused(ctl.name))
+        if method == "fast" and ctl.fmi_version != "2.0":
+            raise ValueError(f"sim.method: the fast path runs FMI 2.0 controller FMUs; {ctl.name} is FMI "
+                             f'{ctl.fmi_version}: use sim.method = "fmpy"')
+
     def model_vector(self) -> np.ndarray:
         """The controller's nominal model parameters in the layout ``ModelParam``."""
         return nominal.parameter_vector(self.model_parameters())
@@ -507,8 +550,8 @@ class Scenario:
         e0 = self.initial_error(ref)
         sign = [0.0 if abs(x) < 1e-12 else math.copysign(1.0, x) for x in e0]  # sign(0) := 0, with a dead-band
         values = {k: v for k, v in c.items() if k not in ("law", "boundary", "q0", "params")}
-        values["law"] = law.LAWS.get(c["law"], Law.external)
-        if values["law"] == Law.external:
+        values["law"] = Law.fmu if c["fmu"] else law.LAWS.get(c["law"], Law.external)
+        if values["law"] in (Law.external, Law.fmu):
             values["neurons"] = 0  # no network: the record's weight columns stay NaN
         values["boundary"] = law.BOUNDARIES[c["boundary"]]
         if c["boundary"] == "funnel":

@@ -7,9 +7,10 @@ import time as _time
 
 import numpy as np
 import pandas as pd
+from fmpy.fmi1 import FMICallException
 
-from . import engine, metrics, plant, plugins
-from .result import BUILT_IN, Result
+from . import controller_fmu, engine, metrics, plant, plugins
+from .result import BUILT_IN, CONTROLLER_FMU, Result
 from .scenario import METHODS, Scenario
 from .status import Status, Stop, classify
 
@@ -59,9 +60,15 @@ def run(prep: engine.Prepared, method: str, timeout: float | None = None) -> Res
     wires = plant.wiring(user)
     rec, judge, mem = prep.record(), prep.judge(), prep.memory()
     ext, slow = plugins.external(prep.scenario, prep.mp, mem)
+    try:
+        ctl = _controller_calls(prep, fns, method)
+    except FMICallException as exc:  # the controller FMU refused its start (a parameter out of its bounds)
+        assert prep.controller_fmu is not None
+        return _failed_start(prep, f"{prep.controller_fmu.name} failed its initialisation: {exc}", method,
+                             _time.perf_counter() - started)
     stop, k_stop = engine.loop(fns, fmu.component, prep.interface == "ModelExchange", prep.n_steps, prep.h,
                                prep.substeps, x, xs, wires.vr_in, wires.sel, wires.fold, wires.vr_x, wires.completed,
-                               prep.cp, prep.mp, prep.ref.arrays, prep.dist, mem, ext,
+                               prep.cp, prep.mp, prep.ref.arrays, prep.dist, mem, ext, ctl,
                                engine.scratch(prep.neurons, prep.dist.delay, len(xs)), judge, rec, prep.rec_every,
                                budget)
     wall = _time.perf_counter() - started
@@ -70,24 +77,54 @@ def run(prep: engine.Prepared, method: str, timeout: float | None = None) -> Res
     rows = int(np.count_nonzero(~np.isnan(rec[:, 0])))  # rows are written in order; a diverged run stops early
     df = pd.DataFrame(rec[:rows], columns=engine.record_columns(prep.neurons))
     stop = Stop(stop)
-    detail = f"{budget:g} s" if stop == Stop.timeout else plugins.failure(ext, slow) if stop == Stop.law_failed else ""
+    detail = f"{budget:g} s" if stop == Stop.timeout else _law_failure(prep, ext, slow, ctl) \
+        if stop == Stop.law_failed else ""
     status, message = classify(stop, t_last, m["tube_violations"], max(m["violation_depth_1"], m["violation_depth_2"]),
                                detail)
     if not status.completed:
         m = metrics.not_reached()
     m["t_reached"] = t_last
     m["wall_time"] = wall
+    return Result(df, status, message, prep.scenario, m, method, law_path=_law_path(prep))
+
+
+def _controller_calls(prep: engine.Prepared, plant_fns: plant.FunctionTable, method: str) -> controller_fmu.Calls:
+    """The loop's controller-FMU argument: the started controller FMU's calls on ``method``'s
+    path, or a placeholder made of the plant's (never called) for a law."""
+    ctl = prep.controller_fmu
+    if ctl is None:
+        return controller_fmu.calls(plant_fns, 0, None)
+    yr, dyr, ddyr = prep.ref(0.0)
+    fmu = controller_fmu.start(ctl, prep.x0, np.concatenate([yr, dyr, ddyr]))
+    fns = plant.library(ctl, controller_fmu.FIELD).functions if method == "fast" else plant.fmpy_functions(fmu)
+    return controller_fmu.calls(fns, fmu.component, ctl)
+
+
+def _law_failure(prep: engine.Prepared, ext: plugins.External, slow, ctl: controller_fmu.Calls) -> str:
+    if prep.controller_fmu is not None:
+        return controller_fmu.failure(prep.controller_fmu, ctl)
+    return plugins.failure(ext, slow)
+
+
+def _law_path(prep: engine.Prepared) -> str:
+    """How the law ran (Result.law_path): built-in, a plug-in's path, or the controller FMU."""
+    if prep.controller_fmu is not None:
+        return CONTROLLER_FMU
     ident = plugins.identity(prep.scenario)
-    return Result(df, status, message, prep.scenario, m, method, law_path=ident["path"] if ident else BUILT_IN)
+    return ident["path"] if ident else BUILT_IN
 
 
 def _refused_start(prep: engine.Prepared, user, x, method: str, wall: float) -> Result:
     """A user's FMU that starts elsewhere than initial.* (it gives crtube no start value to set):
     a failed run, as the tube and the metrics are built around initial.*."""
-    m = metrics.not_reached()
-    m["t_reached"], m["wall_time"] = 0.0, wall
     message = (f"initial: {user.name} starts at theta = ({x[0]:.6g}, {x[1]:.6g}), omega = ({x[2]:.6g}, {x[3]:.6g}), "
                "not at initial.theta, initial.omega, and declares no start values crtube could set")
-    ident = plugins.identity(prep.scenario)
+    return _failed_start(prep, message, method, wall)
+
+
+def _failed_start(prep: engine.Prepared, message: str, method: str, wall: float) -> Result:
+    """A run that failed before its first step."""
+    m = metrics.not_reached()
+    m["t_reached"], m["wall_time"] = 0.0, wall
     return Result(pd.DataFrame(columns=engine.record_columns(prep.neurons)), Status.failed, message, prep.scenario,
-                  m, method, law_path=ident["path"] if ident else BUILT_IN)
+                  m, method, law_path=_law_path(prep))

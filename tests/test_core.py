@@ -39,7 +39,8 @@ def test_the_model_layout_is_the_fmus_parameter_table():
 
 def test_the_parameter_layout_holds_every_controller_field():
     resolved = {"law", "boundary", "q0_1", "q0_2", "sign_1", "sign_2"}  # fields made from others
-    fields = set(scenario.CONTROLLER_DEFAULTS) - {"q0", "params"}  # params: a plug-in law's own vector
+    # params: a plug-in law's own vector; fmu*: the controller FMU's, which keeps its own
+    fields = set(scenario.CONTROLLER_DEFAULTS) - {"q0", "params", "fmu", "fmu_map", "fmu_parameters"}
     assert set(Param.__members__) == fields | resolved
     assert list(Param) == list(range(len(Param)))
     cp = paper_case(3).controller_vector()
