@@ -382,7 +382,8 @@ class Scenario:
 
     def warnings(self) -> list[str]:
         """One line for each setting that runs but is known to serve badly (docs/robustness.md)."""
-        c, d, out = self.controller, self.disturbances, []
+        c, d = self.controller, self.disturbances
+        out: list[str] = []
         if c["fmu"]:
             return out  # what follows is known of crtube's own laws
         disturbed = (any(v != 1.0 for v in self.mismatch.values()) or d["sines"] or d["steps"]
