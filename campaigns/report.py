@@ -227,8 +227,14 @@ def _json_label(axis: str, text: str) -> str:
     return json.dumps(value, separators=(",", ":"))
 
 
+def _is_json(v) -> bool:
+    """A flattened list or table (runs.parquet stores them as JSON text); "" is not one, though
+    "" in "[{" holds."""
+    return isinstance(v, str) and v[:1] in ("[", "{")
+
+
 def _value_label(column: str, v) -> str:
-    if isinstance(v, str) and v[:1] in "[{":
+    if _is_json(v):
         return _json_label(column, v)
     return _fmt(v)
 
@@ -961,7 +967,7 @@ def _unflatten(row: pd.Series, prefix: str) -> dict:
         if m:
             out.setdefault(m.group(1), {})[int(m.group(2))] = v
         elif "." not in key:
-            out[key] = json.loads(v) if isinstance(v, str) and v[:1] in "[{" else v
+            out[key] = json.loads(v) if _is_json(v) else v
     return {k: [v[i] for i in sorted(v)] if isinstance(v, dict) else v for k, v in out.items()}
 
 
