@@ -1,6 +1,6 @@
 """Energy conservation of the rod plant, unforced and undamped, over 2 s (docs/rod-plant.md).
 
-    python docs/scripts/rod_energy.py [--segments 5 20]
+    python docs/scripts/rod_energy.py [--segments 5 20] [--t-end 2.0]
 
 From a bent, moving start (the joint angles and rates of tests/test_rod_plant.py's
 _bent_moving_state, end disks with J = 3.06e-7 kg m^2, gravity on), scipy's DOP853 at rtol = atol
@@ -18,7 +18,6 @@ import numpy as np
 from crtube.controller import paper_case, plant
 from scipy.integrate import solve_ivp
 
-T_END = 2.0
 DOUBLES = ctypes.POINTER(ctypes.c_double)
 
 
@@ -27,7 +26,7 @@ def bent_moving_state(n: int) -> np.ndarray:
     return np.concatenate([np.where(k < n, 0.5, -0.3) / n + 0.05 * np.sin(k), np.where(k < n, 0.5, -1.0) / n])
 
 
-def drift(segments: int) -> tuple[float, int, float]:
+def drift(segments: int, t_end: float) -> tuple[float, int, float]:
     sc = paper_case(1).with_overrides(['plant.model="rod"', f"plant.segments={segments}", "plant.J1=3.06e-7",
                                        "plant.J2=3.06e-7"])
     user = sc.plant_fmu()
@@ -53,8 +52,8 @@ def drift(segments: int) -> tuple[float, int, float]:
         return out.sum()
 
     t0 = time.perf_counter()
-    sol = solve_ivp(rhs, (0.0, T_END), bent_moving_state(segments), method="DOP853", rtol=1e-12, atol=1e-12,
-                    t_eval=np.linspace(0.0, T_END, 201))
+    sol = solve_ivp(rhs, (0.0, t_end), bent_moving_state(segments), method="DOP853", rtol=1e-12, atol=1e-12,
+                    t_eval=np.linspace(0.0, t_end, 201))
     assert sol.success, sol.message
     e = np.array([energy(x) for x in sol.y.T])
     return float(np.abs(e - e[0]).max() / abs(e[0])), int(sol.nfev), time.perf_counter() - t0
@@ -63,9 +62,11 @@ def drift(segments: int) -> tuple[float, int, float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--segments", type=int, nargs="+", default=[5, 20])
-    for n in ap.parse_args().segments:
-        d, evaluations, wall = drift(n)
-        print(f"N = {n}: relative energy drift over {T_END:g} s {d:.2e} ({evaluations:,} evaluations, {wall:.0f} s)",
+    ap.add_argument("--t-end", type=float, default=2.0, help="how long to integrate [s]")
+    a = ap.parse_args()
+    for n in a.segments:
+        d, evaluations, wall = drift(n, a.t_end)
+        print(f"N = {n}: relative energy drift over {a.t_end:g} s {d:.2e} ({evaluations:,} evaluations, {wall:.0f} s)",
               flush=True)
 
 
