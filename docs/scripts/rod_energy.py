@@ -1,6 +1,6 @@
 """Energy conservation of the rod plant, unforced and undamped, over 2 s (docs/rod-plant.md).
 
-    python docs/scripts/rod_energy.py [--segments 5 20] [--t-end 2.0]
+    python docs/scripts/rod_energy.py [--segments 5 20] [--t-end 2.0] [--rk4-step 5e-8]
 
 From a bent, moving start (the joint angles and rates of tests/test_rod_plant.py's
 _bent_moving_state, end disks with J = 3.06e-7 kg m^2, gravity on), scipy's DOP853 at rtol = atol
@@ -16,9 +16,10 @@ import time
 import fmpy
 import numpy as np
 from crtube.controller import paper_case, plant
+from fmpy.fmi2 import FMU2Slave
 from scipy.integrate import solve_ivp
 
-DOUBLES = ctypes.POINTER(ctypes.c_double)
+ENERGY_POINTS = 20  # communication points of the RK4 variant
 
 
 def bent_moving_state(n: int) -> np.ndarray:
@@ -59,13 +60,42 @@ def drift(segments: int, t_end: float) -> tuple[float, int, float]:
     return float(np.abs(e - e[0]).max() / abs(e[0])), int(sol.nfev), time.perf_counter() - t0
 
 
+def drift_rk4(segments: int, t_end: float, max_step: float) -> tuple[float, int, float]:
+    """The same start through the FMU's own Co-Simulation RK4 at ``max_step`` (for N = 20, where
+    DOP853 through Python calls takes hours), the energy read at 20 communication points."""
+    path = paper_case(1).with_overrides(['plant.model="rod"', f"plant.segments={segments}"]).plant_fmu()
+    assert path is not None
+    md = fmpy.read_model_description(path.path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    state_vrs = [d.variable.derivative.valueReference for d in md.derivatives]
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=fmpy.extract(path.path), modelIdentifier=path.model_identifier,
+                    instanceName="energy")
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.setReal([*state_vrs, vr["J1"], vr["J2"], vr["max_step"]], [*bent_moving_state(segments), 3.06e-7, 3.06e-7,
+                                                                    max_step])
+    fmu.exitInitializationMode()
+    e0 = sum(fmu.getReal([vr["E_kin"], vr["E_pot"]]))
+    t0, t, worst = time.perf_counter(), 0.0, 0.0
+    for _ in range(ENERGY_POINTS):
+        fmu.doStep(currentCommunicationPoint=t, communicationStepSize=t_end / ENERGY_POINTS)
+        t += t_end / ENERGY_POINTS
+        worst = max(worst, abs(sum(fmu.getReal([vr["E_kin"], vr["E_pot"]])) - e0) / abs(e0))
+    fmu.terminate()
+    fmu.freeInstance()
+    return worst, 4 * round(t_end / max_step), time.perf_counter() - t0
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--segments", type=int, nargs="+", default=[5, 20])
     ap.add_argument("--t-end", type=float, default=2.0, help="how long to integrate [s]")
+    ap.add_argument("--rk4-step", type=float, default=None,
+                    help="integrate with the FMU's own RK4 at this max_step [s] instead of DOP853")
     a = ap.parse_args()
     for n in a.segments:
-        d, evaluations, wall = drift(n, a.t_end)
+        d, evaluations, wall = drift(n, a.t_end) if a.rk4_step is None else drift_rk4(n, a.t_end, a.rk4_step)
         print(f"N = {n}: relative energy drift over {a.t_end:g} s {d:.2e} ({evaluations:,} evaluations, {wall:.0f} s)",
               flush=True)
 
