@@ -306,9 +306,16 @@ def loop(fns, comp, me, n_steps, h, substeps, x, xs, vr_in, sel, fold, vr_x, com
                     return stop, k
                 if beyond_limit(xs):
                     return Stop.state_diverged, k + 1
-                if completed and fns.completed_integrator_step(comp, 1, ws.flags.ctypes.data,
-                                                               ws.flags.ctypes.data + 4) != 0:
-                    return Stop.fmu_error, k
+                if completed:
+                    # the accepted step's end, then the call; an FMU that asks for event mode or to
+                    # terminate needs a master that handles events, which this one is not
+                    end = t + (sub + 1) * dt
+                    flags = ws.flags.ctypes.data
+                    if fns.set_time(comp, end) | fns.set_states(comp, xs.ctypes.data, xs.shape[0]) | \
+                            fns.completed_integrator_step(comp, 1, flags, flags + 4) != 0:
+                        return Stop.fmu_error, k
+                    if ws.flags[0] != 0 or ws.flags[1] != 0:
+                        return Stop.plant_event, k + 1
             # the FMU holds the last RK4 stage: give it the step's end before reading the measurement
             if fns.set_time(comp, t + h) | fns.set_states(comp, xs.ctypes.data, xs.shape[0]) | \
                     fns.get_real(comp, vr_x.ctypes.data, 4, x.ctypes.data) != 0:

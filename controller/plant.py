@@ -284,8 +284,10 @@ def fmpy_functions(fmu) -> FunctionTable:
     def get_derivatives(_c, dx, n):
         derivatives(ctypes.cast(dx, P), n)
 
-    def completed_integrator_step(_c, no_prior, _enter_event_mode, _terminate):
-        fmu.completedIntegratorStep(noSetFMUStatePriorToCurrentPoint=bool(no_prior))
+    def completed_integrator_step(_c, no_prior, enter_event_mode, terminate):
+        flags = fmu.completedIntegratorStep(noSetFMUStatePriorToCurrentPoint=bool(no_prior))
+        ctypes.c_int.from_address(enter_event_mode).value = int(bool(flags[0]))
+        ctypes.c_int.from_address(terminate).value = int(bool(flags[1]))
 
     def do_step(_c, t, h, no_prior):
         fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h,

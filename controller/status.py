@@ -4,7 +4,8 @@ Every master (fast, fmpy, continuous) stops its loop with a ``Stop`` code, and `
 turns it into the run's ``Status`` and a one-line message, so one fault gets one status
 whichever path met it:
 
-- the plant FMU returned Error or Fatal, or a plug-in law's step failed -> ``failed``
+- the plant FMU returned Error or Fatal or asked for event mode, or a
+  plug-in law's step failed                                              -> ``failed``
 - a state or torque stopped being finite, or a state left the divergence
   limit (a co-simulation FMU's Discard says its own state did)          -> ``diverged``
 - the run's time budget ran out                                         -> ``timeout``
@@ -41,6 +42,7 @@ class Stop(IntEnum):
     solver_failed = 4       # the continuous path's integrator gave up
     timeout = 5             # the run's time budget ran out (the loop checks it every CLOCK_EVERY steps)
     law_failed = 6          # a plug-in law's step returned nonzero (its torque was withheld)
+    plant_event = 7         # the plant FMU asked for event mode or to terminate (no event handling here)
 
 
 def classify(stop: Stop, t_stop: float, tube_violations: int = 0, deepest: float = 0.0,
@@ -55,6 +57,9 @@ def classify(stop: Stop, t_stop: float, tube_violations: int = 0, deepest: float
         return Status.failed, f"the plant FMU returned an error {at}" + (f": {detail}" if detail else "")
     if stop == Stop.timeout:
         return Status.timeout, f"stopped {at}: the run's time budget ran out" + (f" ({detail})" if detail else "")
+    if stop == Stop.plant_event:
+        return Status.failed, (f"the plant FMU asked for event mode or to terminate {at}; crtube's masters do not "
+                               "handle events (run its Co-Simulation interface)")
     if stop == Stop.law_failed:
         return Status.failed, f"the control law reported a failure {at}" + (f": {detail}" if detail else "")
     if stop == Stop.solver_failed:

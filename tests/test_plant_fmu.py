@@ -226,3 +226,25 @@ def test_the_rod_plant_runs_in_the_loop_and_says_what_it_cannot_take():
     ]:
         with pytest.raises(ValueError, match=message):
             rod.with_overrides([setting])
+
+
+def test_an_fmu_that_asks_for_event_mode_is_a_failed_run_not_a_wrong_one(monkeypatch):
+    """fmi2CompletedIntegratorStep is made at each accepted step's end when the FMU needs it; an FMU
+    that asks for event mode there gets a failed run, as crtube's masters locate no events."""
+    from crtube.controller import plant
+    from fmpy.fmi2 import FMU2Model
+    sc = paper_case(1).with_overrides([f'plant.fmu="{fmu_path()}"', 'sim.method="fmpy"', "sim.substeps=2"])
+    plain = simulate(sc, duration=0.01).to_pandas()
+    wiring = plant.wiring
+    monkeypatch.setattr(plant, "wiring", lambda user=None: wiring(user)._replace(completed=True))
+    calls = []
+
+    def completed(self, noSetFMUStatePriorToCurrentPoint=True):
+        calls.append(noSetFMUStatePriorToCurrentPoint)
+        return len(calls) > 7, False  # the 8th call (step 3's second sub-step) asks for event mode
+    monkeypatch.setattr(FMU2Model, "completedIntegratorStep", completed)
+    r = simulate(sc, duration=0.01)
+    assert r.status == "failed" and "asked for event mode" in r.message and "t = 4e-05 s" in r.message, r.message
+    assert calls == [True] * 8
+    monkeypatch.setattr(FMU2Model, "completedIntegratorStep", lambda self, **_: (False, False))
+    pd.testing.assert_frame_equal(simulate(sc, duration=0.01).to_pandas(), plain)  # the calls change nothing
