@@ -13,20 +13,10 @@ runs after a warm-up that excludes compilation, and each path's ratio to the bas
 
 import argparse
 import tempfile
-import time
 
-from crtube.controller import paper_case, simulate
+from crtube.controller import paper_case
 from crtube.controller.fmu_export import export_controller
-
-
-def per_step(sc, duration: float, method: str = "fast") -> tuple[float, float]:
-    """(wall, CPU) microseconds per control step of one run of ``sc``."""
-    c0, t0 = time.process_time(), time.perf_counter()
-    r = simulate(sc, duration=duration, method=method)
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    assert r.status.completed, r.message
-    steps = round(duration / sc.sim["h"])
-    return 1e6 * wall / steps, 1e6 * cpu / steps
+from timing import per_step
 
 
 def main():

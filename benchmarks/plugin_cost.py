@@ -13,24 +13,18 @@ per control step, wall time with the process's CPU time in brackets, each the fa
 """
 
 import argparse
-import time
 
-from crtube.controller import paper_case, plugins, simulate
+from crtube.controller import paper_case, plugins
+from timing import per_step
 
 LAWS = (("proposed", "built-in, the baseline"), ("computed_torque_pd", "built-in"),
         ("pd_gravity", "plug-in, cfunc"), ("pd_gravity_python", "plug-in, Python step"))
 
 
-def per_step(law: str, duration: float) -> tuple[float, float]:
+def law_per_step(law: str, duration: float) -> tuple[float, float]:
     """(wall, CPU) microseconds per control step of one run of ``law``."""
-    sc = paper_case(1).with_overrides([f'controller.law="{law}"', 'controller.boundary="funnel"',
-                                       'controller.q0="auto"'])
-    c0, t0 = time.process_time(), time.perf_counter()
-    r = simulate(sc, duration=duration)
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    assert r.status.completed, r.message
-    steps = round(duration / sc.sim["h"])
-    return 1e6 * wall / steps, 1e6 * cpu / steps
+    return per_step(paper_case(1).with_overrides([f'controller.law="{law}"', 'controller.boundary="funnel"',
+                                                  'controller.q0="auto"']), duration)
 
 
 def main():
@@ -46,8 +40,8 @@ def main():
     results = {}
     for law, _ in LAWS:
         duration = args.python_duration if law == "pd_gravity_python" else args.duration
-        per_step(law, 0.001)  # compile (or load from the cache) outside the measurement
-        results[law] = min((per_step(law, duration) for _ in range(args.repeat)), key=lambda r: r[0])
+        law_per_step(law, 0.001)  # compile (or load from the cache) outside the measurement
+        results[law] = min((law_per_step(law, duration) for _ in range(args.repeat)), key=lambda r: r[0])
     base_wall, base_cpu = results["proposed"]
     for law, what in LAWS:
         wall, cpu = results[law]

@@ -41,14 +41,8 @@ FMI_STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 
 
 @dataclass(frozen=True)
-class ControllerFMU:
+class ControllerFMU(plant_map.FMUFile):
     """A controller FMU resolved against its model description: what the loops need of it."""
-    path: str                               # absolute
-    name: str                               # the file's name, as messages and run ids show it
-    checksum: str
-    fmi_version: str                        # "2.0" or "3.0"
-    guid: str                               # FMI 2.0 guid / FMI 3.0 instantiationToken
-    model_identifier: str
     vr: dict                                # signal -> value reference, for each signal the FMU has
     variables: dict                         # signal -> the FMU's variable name
     parameters: tuple                       # (value reference, type name, value), in the order given

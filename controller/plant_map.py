@@ -30,14 +30,19 @@ READABLE = ("output", "local", "parameter", "calculatedParameter")
 
 
 @dataclass(frozen=True)
-class PlantFMU:
-    """A user's plant FMU resolved against its model description: what the loops need of it."""
+class FMUFile:
+    """Which FMU a run uses, as plant or controller: what identifies and loads it."""
     path: str                               # absolute
     name: str                               # the file's name, as messages and run ids show it
     checksum: str
     fmi_version: str                        # "2.0" or "3.0"
     guid: str                               # FMI 2.0 guid / FMI 3.0 instantiationToken
     model_identifier: str                   # of the interface in use
+
+
+@dataclass(frozen=True)
+class PlantFMU(FMUFile):
+    """A user's plant FMU resolved against its model description: what the loops need of it."""
     interface: str
     n_states: int
     completed_step_needed: bool             # ME: call fmi2CompletedIntegratorStep after each step
