@@ -62,19 +62,9 @@ def resolve(path: str, base_dir: str | None, mapping: dict, parameters: dict) ->
     name = p.name
     kind = plant_map.fmi_interface(md, name, INTERFACE, FIELD, FIELD, "controllers")
     by_name = {v.name: v for v in md.modelVariables}
-    unknown = sorted(set(mapping) - set(SIGNALS))
-    if unknown:
-        raise ValueError(f"{MAP_FIELD}.{unknown[0]}: unknown signal (known: {', '.join(SIGNALS)})")
-    vr, names = {}, {}
-    for signal in SIGNALS:
-        var_name = mapping.get(signal, signal)
-        wanted = ("output",) if signal in OUTPUTS else ("input",)
-        v = plant_map.real_variable(by_name, f"{MAP_FIELD}.{signal}", name, var_name, wanted)
-        if v is None:
-            if signal not in REFERENCE or signal in mapping:
-                raise ValueError(f"{MAP_FIELD}.{signal}: {name} has no variable {var_name!r}")
-            continue
-        vr[signal], names[signal] = v.valueReference, var_name
+    vr, names = plant_map.map_signals(by_name, mapping, SIGNALS, MAP_FIELD, name,
+                                      lambda signal: ("output",) if signal in OUTPUTS else ("input",),
+                                      tuple(s for s in SIGNALS if s not in REFERENCE))
     params = plant_map.parameter_values(by_name, "controller.fmu_parameters", name, parameters)
     return ControllerFMU(str(p.resolve()), name, checksum, md.fmiVersion, md.guid, kind.modelIdentifier, vr,
                          names, params)

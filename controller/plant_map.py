@@ -13,6 +13,7 @@ from __future__ import annotations
 import functools
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -140,6 +141,27 @@ def parameter_values(by_name: dict, where: str, name: str, parameters: dict) -> 
     return tuple(params)
 
 
+def map_signals(by_name: dict, mapping: dict, signals: tuple[str, ...], field: str, name: str,
+                causalities: Callable[[str], tuple[str, ...]], required: tuple[str, ...]) -> tuple[dict, dict]:
+    """(signal -> value reference, signal -> variable name) of the FMU ``name``: each signal's
+    variable is the one ``mapping`` names or the one of its own name; refuses, naming
+    ``field``.signal, an unknown signal, a variable of the wrong type or causality, a required or
+    explicitly mapped one that is missing."""
+    unknown = sorted(set(mapping) - set(signals))
+    if unknown:
+        raise ValueError(f"{field}.{unknown[0]}: unknown signal (known: {', '.join(signals)})")
+    vr, names = {}, {}
+    for signal in signals:
+        var_name = mapping.get(signal, signal)
+        v = real_variable(by_name, f"{field}.{signal}", name, var_name, causalities(signal))
+        if v is None:
+            if signal in required or signal in mapping:
+                raise ValueError(f"{field}.{signal}: {name} has no variable {var_name!r}")
+            continue
+        vr[signal], names[signal] = v.valueReference, var_name
+    return vr, names
+
+
 def resolve(path: str, base_dir: str | None, mapping: dict, parameters: dict, interface: str) -> PlantFMU:
     """Check a user's plant FMU for use as crtube's plant: refuses, naming the field, a missing
     interface, event indicators, a mapped variable that is missing or of the wrong causality or
@@ -152,19 +174,8 @@ def resolve(path: str, base_dir: str | None, mapping: dict, parameters: dict, in
         raise ValueError(f"plant.fmu: {name} declares {md.numberOfEventIndicators} event indicators; crtube's "
                          "masters do not handle state events yet (use its CoSimulation interface)")
     by_name = {v.name: v for v in md.modelVariables}
-    unknown = sorted(set(mapping) - set(SIGNALS))
-    if unknown:
-        raise ValueError(f"plant.map.{unknown[0]}: unknown signal (known: {', '.join(SIGNALS)})")
-    vr, names = {}, {}
-    for signal in SIGNALS:
-        var_name = mapping.get(signal, signal)
-        wanted = ("input",) if signal in DRIVEN + DISTURBANCES else READABLE
-        v = real_variable(by_name, f"plant.map.{signal}", name, var_name, wanted)
-        if v is None:
-            if signal in REQUIRED or signal in mapping:
-                raise ValueError(f"plant.map.{signal}: {name} has no variable {var_name!r}")
-            continue
-        vr[signal], names[signal] = v.valueReference, var_name
+    vr, names = map_signals(by_name, mapping, SIGNALS, "plant.map", name,
+                            lambda signal: ("input",) if signal in DRIVEN + DISTURBANCES else READABLE, REQUIRED)
     for pair in (("d1", "d2"), ("F_tip_x", "F_tip_z")):
         if (pair[0] in vr) != (pair[1] in vr):
             present, missing = pair if pair[0] in vr else pair[::-1]
