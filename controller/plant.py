@@ -23,6 +23,8 @@ import numpy as np
 from crtube.fmu import loader
 from crtube.fmu.variables import FORCES, STATES
 
+from .jit import cache_root
+
 if TYPE_CHECKING:
     from .controller_fmu import ControllerFMU
     from .plant_map import PlantFMU
@@ -42,6 +44,7 @@ PROTOTYPES = {
     "set_time": ctypes.CFUNCTYPE(_int, _vp, _double),
     "completed_integrator_step": ctypes.CFUNCTYPE(_int, _vp, _int, _vp, _vp),
 }
+_FMI3_CALLS = {call: "crt3_" + call for call in PROTOTYPES}  # fmu/c/fmi3_calls.c: FMI 3.0 behind these prototypes
 _FMI2_NAMES = {"set_real": "fmi2SetReal", "get_real": "fmi2GetReal", "set_states": "fmi2SetContinuousStates",
                "get_derivatives": "fmi2GetDerivatives", "do_step": "fmi2DoStep", "set_time": "fmi2SetTime",
                "completed_integrator_step": "fmi2CompletedIntegratorStep"}
@@ -70,6 +73,35 @@ class PlantLibrary:
     checksum: str
     cdll: ctypes.CDLL
     functions: FunctionTable
+    fmi3: bool = False  # functions are fmu/c/fmi3_calls.c's, whose instance handle is a Fmi3Calls
+
+    def handle(self, fmu) -> int:
+        """The instance handle the loop passes to ``functions`` for this fmpy instance: its own
+        for FMI 2.0, for FMI 3.0 a Fmi3Calls of it and the binary's functions (kept with it)."""
+        if not self.fmi3:
+            return fmu.component
+        calls = getattr(fmu, "crtube_fmi3_calls", None)
+        if calls is None:
+            calls = Fmi3Calls(fmu.component, *(_address(self.cdll, name) for name in FMI3_NAMES))
+            fmu.crtube_fmi3_calls = calls
+        return ctypes.addressof(calls)
+
+
+# The FMI 3.0 functions of a Fmi3Calls (fmu/c/fmi3_calls.c), in its order
+FMI3_NAMES = ("fmi3SetFloat64", "fmi3GetFloat64", "fmi3SetContinuousStates", "fmi3GetContinuousStateDerivatives",
+              "fmi3DoStep", "fmi3SetTime", "fmi3CompletedIntegratorStep")
+
+
+class Fmi3Calls(ctypes.Structure):
+    _fields_ = [("instance", _vp), *((name, _vp) for name in FMI3_NAMES)]
+
+
+def _address(cdll: ctypes.CDLL, name: str) -> int | None:
+    """A function's address in the binary, None (NULL: fmi3_calls.c answers Error) if it lacks it."""
+    try:
+        return ctypes.cast(getattr(cdll, name), _vp).value
+    except AttributeError:
+        return None
 
 
 def fmu_checksum(path: str | Path) -> str:
@@ -113,18 +145,19 @@ def _refuse(*_args) -> int:
     return FMI_ERROR
 
 
-def _bind(call: str, cdll: ctypes.CDLL):
+def _bind(call: str, cdll: ctypes.CDLL, names: dict[str, str]):
     """The binary's function for ``call``; one that a Co-Simulation-only binary lacks (the ME
     calls) answers Error, and the loop never makes it."""
     try:
-        return PROTOTYPES[call]((_FMI2_NAMES[call], cdll))
+        return PROTOTYPES[call]((names[call], cdll))
     except AttributeError:
         return PROTOTYPES[call](_refuse)
 
 
 def library(user: PlantFMU | ControllerFMU | None = None, field: str = "plant.fmu") -> PlantLibrary:
-    """The binary of the built-in plant, or of a user's FMI 2.0 FMU (a plant, or the controller
-    FMU: ``field`` names it in a refusal), loaded once for the life of the process."""
+    """The binary of the built-in plant, or of a user's FMU (a plant, or the controller FMU:
+    ``field`` names it in a refusal), loaded once for the life of the process. An FMI 3.0 FMU's
+    calls go through fmu/c/fmi3_calls.c, built on first use."""
     key = builtin_checksum() if user is None else user.checksum
     with _LOCK:
         lib = _LIBRARIES.get(key)
@@ -134,8 +167,11 @@ def library(user: PlantFMU | ControllerFMU | None = None, field: str = "plant.fm
             else:
                 binary = _binary(unzip_dir(user.path, user.checksum), user.model_identifier, user.fmi_version, field)
             cdll = ctypes.CDLL(str(binary))
-            functions = FunctionTable(**{k: _bind(k, cdll) for k in PROTOTYPES}, clock_gettime=_clock_gettime)
-            lib = _LIBRARIES[key] = PlantLibrary(key, cdll, functions)
+            fmi3 = user is not None and user.fmi_version == "3.0"
+            calls = ctypes.CDLL(str(loader.fmi3_calls(cache_root() / "fmi3"))) if fmi3 else cdll
+            names = _FMI3_CALLS if fmi3 else _FMI2_NAMES
+            functions = FunctionTable(**{k: _bind(k, calls, names) for k in PROTOTYPES}, clock_gettime=_clock_gettime)
+            lib = _LIBRARIES[key] = PlantLibrary(key, cdll, functions, fmi3)
     return lib
 
 

@@ -209,9 +209,8 @@ class Check:
             if not isinstance(r, PlantFMU):
                 out.append(f"{interface}: no — {r}")
                 continue
-            fast = "fast and fmpy paths" if r.fmi_version == "2.0" else "fmpy path (the fast path runs FMI 2.0)"
             states = f", {r.n_states} continuous states" if interface == "ModelExchange" else ""
-            out.append(f"{interface}: yes{states}, on the {fast}")
+            out.append(f"{interface}: yes{states}, on the fast and fmpy paths")
             for signal in SIGNALS:
                 if r.has(signal):
                     out.append(f"  {signal:<8} -> {r.variables[signal]} (vr {r.vr[signal]})")

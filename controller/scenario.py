@@ -534,9 +534,6 @@ class Scenario:
         if method == "continuous":
             raise ValueError(f"sim.method: the continuous path runs crtube's constant-curvature plant only; {user.name} "
                              'runs on "fast" or "fmpy"')
-        if method == "fast" and user.fmi_version != "2.0":
-            raise ValueError(f'sim.method: the fast path runs FMI 2.0 plants; {user.name} is FMI {user.fmi_version}: '
-                             'use sim.method = "fmpy"')
         tips = sorted(n for n, c in self.disturbances["components"].items() if c["kind"] in disturbances.ON_TIP)
         if tips and not user.has("F_tip_x"):
             raise ValueError(f"disturbances.components.{tips[0]}: a tip force needs the plant's F_tip_x, F_tip_z "
@@ -570,9 +567,6 @@ class Scenario:
         method = self.sim["method"]
         if method == "continuous":
             raise ValueError(controller_fmu.continuous_refused(ctl.name))
-        if method == "fast" and ctl.fmi_version != "2.0":
-            raise ValueError(f"sim.method: the fast path runs FMI 2.0 controller FMUs; {ctl.name} is FMI "
-                             f'{ctl.fmi_version}: use sim.method = "fmpy"')
 
     def model_vector(self) -> np.ndarray:
         """The controller's nominal model parameters in the layout ``ModelParam``."""

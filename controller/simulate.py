@@ -56,7 +56,7 @@ def run(prep: engine.Prepared, method: str, timeout: float | None = None) -> Res
         fmu, x, xs = plant.start_user(user, prep.x0)
         if not np.all(np.abs(x - prep.x0) <= START_TOLERANCE * np.maximum(1.0, np.abs(prep.x0))):
             return _refused_start(prep, user, x, method, _time.perf_counter() - started)
-    fns = plant.library(user).functions if method == "fast" else plant.fmpy_functions(fmu)
+    fns, comp = _calls(user, fmu, method, "plant.fmu")
     wires = plant.wiring(user)
     rec, judge, mem = prep.record(), prep.judge(), prep.memory()
     ext, slow = plugins.external(prep.scenario, prep.mp, mem)
@@ -66,7 +66,7 @@ def run(prep: engine.Prepared, method: str, timeout: float | None = None) -> Res
         assert prep.controller_fmu is not None
         return _failed_start(prep, f"{prep.controller_fmu.name} failed its initialisation: {exc}", method,
                              _time.perf_counter() - started)
-    stop, k_stop = engine.loop(fns, fmu.component, prep.interface == "ModelExchange", prep.n_steps, prep.h,
+    stop, k_stop = engine.loop(fns, comp, prep.interface == "ModelExchange", prep.n_steps, prep.h,
                                prep.substeps, x, xs, wires.vr_in, wires.sel, wires.fold, wires.vr_x, wires.completed,
                                prep.cp, prep.mp, prep.ref.arrays, prep.dist, mem, ext, ctl,
                                engine.scratch(prep.neurons, prep.dist.delay, len(xs)), judge, rec, prep.rec_every,
@@ -96,8 +96,16 @@ def _controller_calls(prep: engine.Prepared, plant_fns: plant.FunctionTable, met
         return controller_fmu.calls(plant_fns, 0, None)
     yr, dyr, ddyr = prep.ref(0.0)
     fmu = controller_fmu.start(ctl, prep.x0, np.concatenate([yr, dyr, ddyr]))
-    fns = plant.library(ctl, controller_fmu.FIELD).functions if method == "fast" else plant.fmpy_functions(fmu)
-    return controller_fmu.calls(fns, fmu.component, ctl)
+    return controller_fmu.calls(*_calls(ctl, fmu, method, controller_fmu.FIELD), ctl)
+
+
+def _calls(user, fmu, method: str, field: str) -> tuple[plant.FunctionTable, int]:
+    """The function table and instance handle the loop calls an FMU through on ``method``'s path:
+    its binary's functions (fast), or fmpy's Python API (fmpy)."""
+    if method != "fast":
+        return plant.fmpy_functions(fmu), fmu.component
+    lib = plant.library(user, field)
+    return lib.functions, lib.handle(fmu)
 
 
 def _law_failure(prep: engine.Prepared, ext: plugins.External, slow, ctl: controller_fmu.Calls) -> str:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import atexit
 import functools
+import hashlib
 import os
 import shutil
 import sys
@@ -65,6 +66,25 @@ def rod_fmu(segments: int, folder: Path) -> Path:
         tmp = Path(tempfile.mkdtemp(prefix=".build-", dir=target))
         try:
             os.replace(build.build_fmu(tmp, spec=spec), path)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+    return path
+
+
+@functools.cache
+def fmi3_calls(folder: Path) -> Path:
+    """The shared library of fmu/c/fmi3_calls.c (FMI 3.0 calls behind FMI 2.0-shaped ones), built
+    once per version of its source into ``folder``/<checksum>/, the first rename winning."""
+    source = build.C_DIR / "fmi3_calls.c"
+    digest = hashlib.sha256(source.read_bytes() + " ".join(build.CFLAGS).encode()).hexdigest()[:16]
+    path = folder / digest / ("libcrtube_fmi3" + build.binary_dir(2)[1])
+    if not path.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=".build-", dir=path.parent))
+        try:
+            lib = tmp / path.name
+            build.compile_library(build.find_compiler(), [source], [], lib)
+            os.replace(lib, path)
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
     return path

@@ -82,12 +82,13 @@ def test_the_fast_and_the_fmpy_path_give_the_same_record(native):
     assert fast.to_pandas()[["u1", "u2"]].abs().max().max() == 2.0  # crtube saturates at u_max
 
 
-def test_an_fmi3_controller_fmu_runs_on_the_fmpy_path(native):
+def test_an_fmi3_controller_fmu_runs_on_both_paths(native):
     sc = case1("robust", 0.05)
     fmi2 = simulate(as_fmu(sc, native["robust"], 'sim.method="fmpy"'))
-    fmi3 = simulate(as_fmu(sc, native["robust3"], 'sim.method="fmpy"'))
-    assert fmi3.status == "ok", fmi3.message
-    pd.testing.assert_frame_equal(fmi3.to_pandas(), fmi2.to_pandas())
+    for method in ("fmpy", "fast"):
+        fmi3 = simulate(as_fmu(sc, native["robust3"], f'sim.method="{method}"'))
+        assert fmi3.status == "ok", fmi3.message
+        pd.testing.assert_frame_equal(fmi3.to_pandas(), fmi2.to_pandas())
 
 
 def _refusal(native, *settings: str) -> str:
@@ -117,9 +118,6 @@ def test_what_a_controller_fmu_cannot_take_is_refused_naming_the_field(native, s
 
 
 def test_more_refusals_in_one_line(native, tmp_path):
-    with pytest.raises(ValueError, match=r"^sim\.method: the fast path runs FMI 2\.0 controller FMUs; "
-                                         r"CrtubeController\.fmu is FMI 3\.0"):
-        case1("robust", 0.05).with_overrides([f'controller.fmu="{native["robust3"]}"'])
     with pytest.raises(ValueError, match=r"^controller\.fmu_map\.theta1: 'theta1' of ContinuumRobot\.fmu has "
                                          r"causality output, expected input$"):
         case1("robust", 0.05).with_overrides([f'controller.fmu="{fmu_path()}"'])

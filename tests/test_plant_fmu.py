@@ -4,6 +4,7 @@ the mapping like any user's FMU, which must give exactly what the built-in path 
 
 from __future__ import annotations
 
+import itertools
 import json
 import shutil
 import subprocess
@@ -77,10 +78,10 @@ def test_a_disturbance_torque_joins_tau_on_a_plant_without_disturbance_inputs(ar
 
 @pytest.mark.parametrize("fmi_version", [2, 3])
 def test_crtubes_own_plant_through_the_mapping_equals_the_built_in_path(tmp_path, fmi_version):
-    """The generic path (any n states, outputs read by value reference) is the built-in one."""
+    """The generic path (any n states, outputs read by value reference; FMI 3.0 through
+    fmi3_calls.c on the fast path) is the built-in one."""
     path = build_fmu(tmp_path, fmi_version=fmi_version)
-    method = "fast" if fmi_version == 2 else "fmpy"
-    for interface in ("ModelExchange", "CoSimulation"):
+    for interface, method in itertools.product(("ModelExchange", "CoSimulation"), ("fast", "fmpy")):
         settings = [f'sim.interface="{interface}"', 'controller.law="robust"', "initial.theta=[0.25, 0.28]",
                     'controller.q0="auto"']
         builtin = simulate(paper_case(1).with_overrides([*settings, "plant.l1=0.31"]), duration=0.2, method=method)
