@@ -5,11 +5,13 @@ the same process.
 
 Case 1 under the robust law at h = 1e-4 s. The rows: the built-in plant (the baseline); crtube's
 own FMI 2.0 plant named by path, so through the mapping (ModelExchange: crtube's RK4 over the
-FMU's states; CoSimulation: its doStep); a rigid two-link arm written in Python and exported with
-pythonfmu (CoSimulation, 10 RK4 sub-steps in Python per step) on the fast and the fmpy path; and,
-when the environment variable CRTUBE_BENCH_ARM_FMU names an FMI 2.0 FMU of that arm with its variable
+FMU's states; CoSimulation: its doStep); its FMI 3.0 build (ModelExchange, its calls through
+fmu/c/fmi3_calls.c); a rigid two-link arm written in Python and exported with pythonfmu
+(CoSimulation, 10 RK4 sub-steps in Python per step) on the fast and the fmpy path; and, when the
+environment variable CRTUBE_BENCH_ARM_FMU names an FMI 2.0 FMU of that arm with its variable
 names (q1, q2, w1, w2, u1, u2) and a ModelExchange interface (the Reference-FMUs build of
-docs/interop.md), that FMU on the fast path, ModelExchange and CoSimulation. Each figure is the fastest of ``--repeat`` runs after a warm-up; CPU time per step in brackets.
+docs/interop.md), that FMU on the fast path, ModelExchange and CoSimulation. Each figure is the
+fastest of ``--repeat`` runs after a warm-up; CPU time per step in brackets.
 """
 
 import argparse
@@ -21,7 +23,7 @@ import time
 from pathlib import Path
 
 from crtube.controller import Scenario, paper_case, simulate
-from crtube.fmu import fmu_path
+from crtube.fmu import build_fmu, fmu_path
 
 HERE = Path(__file__).resolve().parent
 ARM = HERE.parent / "tests" / "plants" / "two_link_arm.py"
@@ -64,12 +66,14 @@ def main() -> None:
     arm_map = {"theta1": "q1", "theta2": "q2", "omega1": "w1", "omega2": "w2", "tau1": "u1", "tau2": "u2"}
     with tempfile.TemporaryDirectory() as tmp:
         arm = arm_fmu(Path(tmp))
+        fmi3 = build_fmu(Path(tmp) / "fmi3", fmi_version=3)  # its calls through fmu/c/fmi3_calls.c
         rows = [
             ("built-in plant, ModelExchange (baseline)", scenario({}, "ModelExchange", a.duration), "fast"),
             ("built-in plant, CoSimulation", scenario({}, "CoSimulation", a.duration), "fast"),
             ("own FMU by path, ModelExchange", scenario({"fmu": str(fmu_path())}, "ModelExchange", a.duration),
              "fast"),
             ("own FMU by path, CoSimulation", scenario({"fmu": str(fmu_path())}, "CoSimulation", a.duration), "fast"),
+            ("own FMU, FMI 3.0, ModelExchange", scenario({"fmu": str(fmi3)}, "ModelExchange", a.duration), "fast"),
             ("pythonfmu arm, CoSimulation, fast path", scenario({"fmu": str(arm), "map": arm_map}, "CoSimulation",
                                                                  a.duration), "fast"),
             ("pythonfmu arm, CoSimulation, fmpy path", scenario({"fmu": str(arm), "map": arm_map}, "CoSimulation",
