@@ -32,6 +32,14 @@ typedef struct {
 
 static PlantState *state_of(FmuCore *c) { return &((Plant *)c)->s; }
 
+/* The joint torques tau + d and the tip force (F_tip_x, F_tip_z), the inputs every plant has. */
+static void forces_of(const PlantState *s, double F[2], double tip[2]) {
+    F[0] = s->r[VR_tau1] + s->r[VR_d1];
+    F[1] = s->r[VR_tau2] + s->r[VR_d2];
+    tip[0] = s->r[VR_F_tip_x];
+    tip[1] = s->r[VR_F_tip_z];
+}
+
 static void states_of(const PlantState *s, double x[CRT_N_STATES]) {
     for (int k = 0; k < CRT_N_STATES; k++) x[k] = s->r[CRT_STATE_VR[k]];
 }
@@ -54,7 +62,9 @@ static Status update_derivatives(FmuCore *c, const char *fn) {
     if (s->derivatives_valid) return ST_OK;
     double x[CRT_N_STATES], dx[CRT_N_STATES];
     states_of(s, x);
-    int bad = plant_derivatives(s->r, s->i, x, dx, pl->work) != 0;
+    double F[2], tip[2];
+    forces_of(s, F, tip);
+    int bad = plant_derivatives(s->r, s->i, x, F, tip, dx, pl->work) != 0;
     for (int k = 0; k < CRT_N_STATES; k++) bad |= !isfinite(dx[k]);
     if (bad) {
         double th[2], om[2];
@@ -308,7 +318,9 @@ Status model_do_step(FmuCore *c, double t0, double h, const char *fn) {
     if (n < 1) n = 1;
     double dt = h / n, x[CRT_N_STATES];
     states_of(s, x);
-    int done = plant_rk4(s->r, s->i, x, dt, n, pl->work);
+    double F[2], tip[2];
+    forces_of(s, F, tip);
+    int done = plant_rk4(s->r, s->i, x, F, tip, dt, n, pl->work);
     for (int k = 0; k < CRT_N_STATES; k++) s->r[CRT_STATE_VR[k]] = x[k];
     invalidate(s);
     if (done < n) {

@@ -10,15 +10,18 @@
 #ifndef CRTUBE_PLANT_PHYSICS_H
 #define CRTUBE_PLANT_PHYSICS_H
 
-/* dx/dt at x under the inputs in r; returns 0, or -1 where the physics has no finite answer. */
-int plant_derivatives(const double *r, const int *i, const double x[], double dx[], double *work);
+/* dx/dt at x under the joint torques F = tau + d and the tip force tip = (F_tip_x, F_tip_z);
+ * returns 0, or -1 where the physics has no finite answer. */
+int plant_derivatives(const double *r, const int *i, const double x[], const double F[2], const double tip[2],
+                      double dx[], double *work);
 
 /* The outputs (the tip, the energies, and what else the plant reports) into r. */
 void plant_outputs(double *r, const int *i, const double x[], double *work);
 
-/* n classic RK4 steps of dt from x with the inputs held; returns the steps whose result is
+/* n classic RK4 steps of dt from x with F and tip held; returns the steps whose result is
  * finite, x holding the last finite state. */
-int plant_rk4(const double *r, const int *i, double x[], double dt, int n, double *work);
+int plant_rk4(const double *r, const int *i, double x[], const double F[2], const double tip[2], double dt, int n,
+              double *work);
 
 /* The sections' bending angles and rates at x, for messages. */
 void plant_sections(const double *r, const int *i, const double x[], double theta[2], double omega[2]);

@@ -16,19 +16,10 @@ static RobotParams params_of(const double *r, const int *i) {
     return p;
 }
 
-/* The joint torques tau + d and the tip force (F_tip_x, F_tip_z). */
-static void forces_of(const double *r, double F[2], double tip[2]) {
-    F[0] = r[VR_tau1] + r[VR_d1];
-    F[1] = r[VR_tau2] + r[VR_d2];
-    tip[0] = r[VR_F_tip_x];
-    tip[1] = r[VR_F_tip_z];
-}
-
-int plant_derivatives(const double *r, const int *i, const double x[], double dx[], double *work) {
+int plant_derivatives(const double *r, const int *i, const double x[], const double F[2], const double tip[2],
+                      double dx[], double *work) {
     (void)work;
     RobotParams p = params_of(r, i);
-    double F[2], tip[2];
-    forces_of(r, F, tip);
     dx[0] = x[2];
     dx[1] = x[3];
     return robot_acceleration(&p, x, x + 2, F, tip, dx + 2);
@@ -42,11 +33,10 @@ void plant_outputs(double *r, const int *i, const double x[], double *work) {
     r[VR_E_pot] = robot_potential_energy(&p, x);
 }
 
-int plant_rk4(const double *r, const int *i, double x[], double dt, int n, double *work) {
+int plant_rk4(const double *r, const int *i, double x[], const double F[2], const double tip[2], double dt, int n,
+              double *work) {
     (void)work;
     RobotParams p = params_of(r, i);
-    double F[2], tip[2];
-    forces_of(r, F, tip);
     return robot_rk4(&p, x, F, tip, dt, n);
 }
 

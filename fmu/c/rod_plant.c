@@ -21,19 +21,11 @@ static RodParams params_of(const double *r, const int *i) {
     return p;
 }
 
-static void forces_of(const double *r, double tau[2], double F_tip[2]) {
-    tau[0] = r[VR_tau1] + r[VR_d1];
-    tau[1] = r[VR_tau2] + r[VR_d2];
-    F_tip[0] = r[VR_F_tip_x];
-    F_tip[1] = r[VR_F_tip_z];
-}
-
-int plant_derivatives(const double *r, const int *i, const double x[], double dx[], double *work) {
+int plant_derivatives(const double *r, const int *i, const double x[], const double F[2], const double tip[2],
+                      double dx[], double *work) {
     RodParams p = params_of(r, i);
-    double tau[2], F[2];
-    forces_of(r, tau, F);
     for (int k = 0; k < N_JOINTS; k++) dx[k] = x[N_JOINTS + k];
-    return rod_acceleration(&p, x, x + N_JOINTS, tau, F, dx + N_JOINTS, work);
+    return rod_acceleration(&p, x, x + N_JOINTS, F, tip, dx + N_JOINTS, work);
 }
 
 void plant_outputs(double *r, const int *i, const double x[], double *work) {
@@ -50,11 +42,10 @@ void plant_outputs(double *r, const int *i, const double x[], double *work) {
     r[VR_E_pot] = rod_potential_energy(&p, x);
 }
 
-int plant_rk4(const double *r, const int *i, double x[], double dt, int n, double *work) {
+int plant_rk4(const double *r, const int *i, double x[], const double F[2], const double tip[2], double dt, int n,
+              double *work) {
     RodParams p = params_of(r, i);
-    double tau[2], F[2];
-    forces_of(r, tau, F);
-    return rod_rk4(&p, x, tau, F, dt, n, work);
+    return rod_rk4(&p, x, F, tip, dt, n, work);
 }
 
 void plant_sections(const double *r, const int *i, const double x[], double theta[2], double omega[2]) {
