@@ -11,8 +11,6 @@ import atexit
 import ctypes
 import functools
 import hashlib
-import shutil
-import tempfile
 import threading
 import zipfile
 from dataclasses import dataclass
@@ -122,16 +120,6 @@ def builtin_checksum() -> str:
     return fmu_checksum(loader.fmu_path())
 
 
-@functools.cache
-def unzip_dir(path: str, checksum: str) -> Path:
-    """A user's FMU extracted once for this process (removed at exit); ``checksum`` keys the copy."""
-    import fmpy
-    target = Path(tempfile.mkdtemp(prefix="crtube-fmu-"))
-    atexit.register(shutil.rmtree, target, True)
-    fmpy.extract(path, str(target))
-    return target
-
-
 def _binary(directory: Path, model_identifier: str, fmi_version: str, field: str) -> Path:
     import fmpy
     platform = fmpy.platform if fmi_version == "2.0" else fmpy.platform_tuple
@@ -165,7 +153,8 @@ def library(user: PlantFMU | ControllerFMU | None = None, field: str = "plant.fm
             if user is None:
                 binary = next((loader.unzip_dir() / "binaries").glob("*/ContinuumRobot.*"))
             else:
-                binary = _binary(unzip_dir(user.path, user.checksum), user.model_identifier, user.fmi_version, field)
+                binary = _binary(loader.extracted(user.path, user.checksum), user.model_identifier, user.fmi_version,
+                                 field)
             cdll = ctypes.CDLL(str(binary))
             fmi3 = user is not None and user.fmi_version == "3.0"
             calls = ctypes.CDLL(str(loader.fmi3_calls(cache_root() / "fmi3"))) if fmi3 else cdll
@@ -191,20 +180,31 @@ def _free_all() -> None:
             _ALL.pop().freeInstance()
 
 
+def _this_threads(key: str, instantiate):
+    """This thread's instance under ``key``, reset, or a new one from ``instantiate()``: a fresh
+    fmpy instance loads the library and resolves its functions again, which costs milliseconds
+    per run. One that cannot reset is freed and replaced."""
+    from fmpy.fmi1 import FMICallException
+    fmu = _PER_THREAD.by_interface.get(key)
+    if fmu is not None:
+        try:
+            fmu.reset()
+            return fmu
+        except FMICallException:
+            fmu.freeInstance()
+            with _LOCK:
+                _ALL.remove(fmu)
+    fmu = _PER_THREAD.by_interface[key] = instantiate()
+    with _LOCK:
+        _ALL.append(fmu)
+    return fmu
+
+
 def start(interface: str, plant: dict, x0, co_simulation_step: float):
     """This thread's fmpy instance of ``interface``, reset, initialised with the plant
-    parameters and the initial state, and ready to step (ME: continuous-time mode).
-
-    An instance is reused between runs of one thread: a fresh fmpy instance loads the library
-    and resolves its functions again, which costs milliseconds per run."""
-    fmu = _PER_THREAD.by_interface.get(interface)
-    if fmu is None:
-        fmu = loader.instantiate(interface, instance_name="crtube-plant")
-        _PER_THREAD.by_interface[interface] = fmu
-        with _LOCK:
-            _ALL.append(fmu)
-    else:
-        fmu.reset()
+    parameters and the initial state, and ready to step (ME: continuous-time mode); reused between
+    runs of one thread."""
+    fmu = _this_threads(interface, lambda: loader.instantiate(interface, instance_name="crtube-plant"))
     vr = loader.value_references()
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()
@@ -247,24 +247,11 @@ def start_user(user: PlantFMU, x0) -> tuple[Any, np.ndarray, np.ndarray]:
 def initialising(user: PlantFMU | ControllerFMU, instance_name: str) -> tuple[Any, dict]:
     """This thread's fmpy instance of a user's FMU (a plant, or the controller FMU), reset, in
     initialisation mode at t = 0 with its own parameters set; and its setters by type name, for
-    the caller to set what else it starts from before fmi2ExitInitializationMode.
-
-    An instance is reused between runs of one thread, as the built-in plant's is (start)."""
-    key = f"{instance_name}:{user.interface}:{user.checksum}"
-    fmu = _PER_THREAD.by_interface.get(key)
+    the caller to set what else it starts from before fmi2ExitInitializationMode. Reused between
+    runs of one thread, as the built-in plant's is."""
+    fmu = _this_threads(f"{instance_name}:{user.interface}:{user.checksum}",
+                        lambda: _instantiate_user(user, instance_name))
     fmi3 = user.fmi_version == "3.0"
-    if fmu is not None:
-        from fmpy.fmi1 import FMICallException
-        try:
-            fmu.reset()
-        except FMICallException:  # an FMU that cannot reset gets a new instance
-            fmu.freeInstance()
-            fmu = None
-    if fmu is None:
-        fmu = _instantiate_user(user, instance_name)
-        _PER_THREAD.by_interface[key] = fmu
-        with _LOCK:
-            _ALL.append(fmu)
     if fmi3:
         fmu.enterInitializationMode(startTime=0.0)
     else:
@@ -282,7 +269,7 @@ def _instantiate_user(user: PlantFMU | ControllerFMU, instance_name: str):
     from fmpy import fmi2, fmi3
     module, kind = (fmi3, "FMU3") if user.fmi_version == "3.0" else (fmi2, "FMU2")
     cls = getattr(module, kind + ("Model" if user.interface == "ModelExchange" else "Slave"))
-    fmu = cls(guid=user.guid, unzipDirectory=str(unzip_dir(user.path, user.checksum)),
+    fmu = cls(guid=user.guid, unzipDirectory=str(loader.extracted(user.path, user.checksum)),
               modelIdentifier=user.model_identifier, instanceName=instance_name)
     fmu.instantiate()
     return fmu

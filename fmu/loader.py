@@ -53,51 +53,58 @@ def fmu_path() -> Path:
                               "run `pip install .` (or `pip install -e .`) again") from None
 
 
-@functools.cache
-def rod_fmu(segments: int, folder: Path) -> Path:
-    """The discretised-rod plant of ``segments`` segments per section, built once per version of its
-    sources into ``folder``/<source checksum>/ (workers of one campaign may race to build it: each
-    builds in a folder of its own and the first rename wins)."""
-    spec = build.rod_spec(segments)
-    target = folder / build.source_checksum(spec)[:16]
-    path = target / spec.fmu_name
+def _built_once(path: Path, build_into) -> Path:
+    """``path``, made by ``build_into(folder)`` (which returns what it wrote) unless it is there:
+    workers of one campaign may race to build it, each in a folder of its own, the first rename
+    winning."""
     if not path.exists():
-        target.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=".build-", dir=target))
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=".build-", dir=path.parent))
         try:
-            os.replace(build.build_fmu(tmp, spec=spec), path)
+            os.replace(build_into(tmp), path)
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
     return path
+
+
+@functools.cache
+def rod_fmu(segments: int, folder: Path) -> Path:
+    """The discretised-rod plant of ``segments`` segments per section, built once per version of its
+    sources into ``folder``/<source checksum>/."""
+    spec = build.rod_spec(segments)
+    return _built_once(folder / build.source_checksum(spec)[:16] / spec.fmu_name,
+                       lambda tmp: build.build_fmu(tmp, spec=spec))
 
 
 @functools.cache
 def fmi3_calls(folder: Path) -> Path:
     """The shared library of fmu/c/fmi3_calls.c (FMI 3.0 calls behind FMI 2.0-shaped ones), built
-    once per version of its source into ``folder``/<checksum>/, the first rename winning."""
+    once per version of its source into ``folder``/<checksum>/."""
     source = build.C_DIR / "fmi3_calls.c"
     digest = hashlib.sha256(source.read_bytes() + " ".join(build.CFLAGS).encode()).hexdigest()[:16]
-    path = folder / digest / ("libcrtube_fmi3" + build.binary_dir(2)[1])
-    if not path.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=".build-", dir=path.parent))
-        try:
-            lib = tmp / path.name
-            build.compile_library(build.find_compiler(), [source], [], lib)
-            os.replace(lib, path)
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
-    return path
+    name = "libcrtube_fmi3" + build.binary_dir(2)[1]
+
+    def compiled(tmp: Path) -> Path:
+        build.compile_library(build.find_compiler(), [source], [], tmp / name)
+        return tmp / name
+    return _built_once(folder / digest / name, compiled)
+
+
+@functools.cache
+def extracted(path: str, checksum: str) -> Path:
+    """The FMU at ``path`` extracted once for this process (removed at exit); ``checksum`` (its
+    content's) keys the copy, so an FMU rewritten in place is extracted again."""
+    import fmpy
+    target = Path(tempfile.mkdtemp(prefix="crtube-fmu-"))
+    atexit.register(shutil.rmtree, target, True)
+    fmpy.extract(path, str(target))
+    return target
 
 
 @functools.cache
 def unzip_dir() -> Path:
-    """The FMU extracted once for this process (removed at exit)."""
-    import fmpy
-    target = Path(tempfile.mkdtemp(prefix="crtube-fmu-"))
-    atexit.register(shutil.rmtree, target, True)
-    fmpy.extract(str(fmu_path()), str(target))
-    return target
+    """The installed FMU extracted once for this process (removed at exit)."""
+    return extracted(str(fmu_path()), build.model_guid())
 
 
 @functools.cache
