@@ -245,6 +245,12 @@ def observer_rates(cp, mp, th, om, u1, u2, mem):
 
 
 @hot
+def saturated(u1, u2, u_max):
+    """The torques clipped to |u_i| <= u_max, the actuator limit every law is held to."""
+    return min(max(u1, -u_max), u_max), min(max(u2, -u_max), u_max)
+
+
+@hot
 def control(cp, mp, h, t, th, om, yr, dyr, ddyr, mem, phi, rates, mon, learn, u_max):
     """One control step: returns the applied torques (u1, u2), saturated at ``u_max``, or a
     non-finite pair that must not reach the plant; fills ``mon`` and ``phi``. With ``learn``
@@ -291,7 +297,7 @@ def control(cp, mp, h, t, th, om, yr, dyr, ddyr, mem, phi, rates, mon, learn, u_
     u1, u2 = M11 * a1 + M12 * a2, M12 * a1 + M22 * a2
     if not (math.isfinite(u1) and math.isfinite(u2)):
         return u1, u2
-    u1, u2 = min(max(u1, -u_max), u_max), min(max(u2, -u_max), u_max)
+    u1, u2 = saturated(u1, u2, u_max)
     if law == Law.robust and learn:
         mem[Memory.u_prev1], mem[Memory.u_prev2] = u1, u2
     return u1, u2

@@ -247,7 +247,7 @@ def judge(cp, t, meas, yr, u, mon, u_max):
     mon[Monitor.mu] = math.nan
     # non-finite torques are left as they are: the loop withholds them (min/max would hide a NaN)
     if math.isfinite(u[0]) and math.isfinite(u[1]):
-        u[0], u[1] = min(max(u[0], -u_max), u_max), min(max(u[1], -u_max), u_max)
+        u[0], u[1] = law.saturated(u[0], u[1], u_max)
 
 
 class PythonStep:
