@@ -99,3 +99,15 @@ def plant(callbacks):
     yield make
     for fmu in made:
         fmu.freeInstance()
+
+
+def fmi2_library(path) -> ctypes.CDLL:
+    """An FMU binary with the prototypes of the instance and FMU-state calls the memory tests make."""
+    lib = ctypes.CDLL(str(path))
+    lib.fmi2Instantiate.restype = ctypes.c_void_p
+    lib.fmi2Instantiate.argtypes = [ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_char_p,
+                                    ctypes.c_void_p, ctypes.c_int, ctypes.c_int]
+    lib.fmi2FreeInstance.argtypes = [ctypes.c_void_p]
+    lib.fmi2GetFMUstate.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_void_p)]
+    lib.fmi2FreeFMUstate.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_void_p)]
+    return lib

@@ -435,17 +435,11 @@ def _fmu_torques_first(path, theta) -> np.ndarray:
 
 
 def test_allocates_only_through_callbacks_and_frees_everything(tmp_path):
-    from conftest import Callbacks
+    from conftest import Callbacks, fmi2_library
     path = export_controller(tmp_path, _table_scenario(tmp_path))
     md = read_model_description(str(path))
     unzipped = Path(extract(str(path), str(tmp_path / "x")))
-    lib = ctypes.CDLL(str(next((unzipped / "binaries").glob("*/CrtubeController.*"))))
-    lib.fmi2Instantiate.restype = ctypes.c_void_p
-    lib.fmi2Instantiate.argtypes = [ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_char_p,
-                                    ctypes.c_void_p, ctypes.c_int, ctypes.c_int]
-    lib.fmi2FreeInstance.argtypes = [ctypes.c_void_p]
-    lib.fmi2GetFMUstate.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_void_p)]
-    lib.fmi2FreeFMUstate.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_void_p)]
+    lib = fmi2_library(next((unzipped / "binaries").glob("*/CrtubeController.*")))
     callbacks = Callbacks()
     resources = (unzipped / "resources").as_uri().encode()
     for k in range(200):

@@ -128,15 +128,10 @@ def test_fmu_state_get_set_and_serialize_round_trip(plant, vr):
 
 def test_allocates_only_through_callbacks_and_frees_everything(callbacks):
     """1,000 instantiate/free cycles, each also taking and freeing an FMU state."""
+    from conftest import fmi2_library
     fmu = instantiate("CoSimulation", callbacks=callbacks.struct)
     fmu.freeInstance()
-    lib = ctypes.CDLL(str(unzip_dir() / "binaries" / build.binary_dir()[0] / ("ContinuumRobot" + build.binary_dir()[1])))
-    lib.fmi2Instantiate.restype = ctypes.c_void_p
-    lib.fmi2Instantiate.argtypes = [ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_char_p,
-                                    ctypes.c_void_p, ctypes.c_int, ctypes.c_int]
-    lib.fmi2FreeInstance.argtypes = [ctypes.c_void_p]
-    lib.fmi2GetFMUstate.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_void_p)]
-    lib.fmi2FreeFMUstate.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_void_p)]
+    lib = fmi2_library(unzip_dir() / "binaries" / build.binary_dir()[0] / ("ContinuumRobot" + build.binary_dir()[1]))
     guid = model_description().guid.encode()
     before = callbacks.allocations
     for k in range(1000):
