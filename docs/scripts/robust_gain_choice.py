@@ -10,9 +10,8 @@ and 0.98. The paper's law's peaks for comparison. About 150 runs, a few minutes 
 
 from __future__ import annotations
 
-import math
-
 from crtube.controller import paper_case, simulate
+from log_bisection import largest_held
 
 LOW, HIGH, STEPS = 0.01, 100.0, 9
 GAINS = (300.0, 2000.0)
@@ -25,12 +24,8 @@ def holds(k_ph: float, h: float, frequency: float, amplitude: float, e_ratio: fl
     return simulate(sc).status == "ok"
 
 
-def largest_held(k_ph: float, h: float, frequency: float, e_ratio: float) -> float:
-    lo, hi = math.log10(LOW), math.log10(HIGH)
-    for _ in range(STEPS):
-        mid = (lo + hi) / 2
-        lo, hi = (mid, hi) if holds(k_ph, h, frequency, 10**mid, e_ratio) else (lo, mid)
-    return 10**lo
+def capacity(k_ph: float, h: float, frequency: float, e_ratio: float) -> float:
+    return largest_held(lambda a: holds(k_ph, h, frequency, a, e_ratio), LOW, HIGH, STEPS)
 
 
 def peaks(settings: list[str]) -> str:
@@ -44,7 +39,7 @@ def main() -> None:
     for k in GAINS:
         cells = []
         for h in (1e-4, 1e-3):
-            by_e = [" · ".join(f"{largest_held(k, h, f, e):.3g}" for f in (0.25, 1.2)) for e in (1.0, 0.98)]
+            by_e = [" · ".join(f"{capacity(k, h, f, e):.3g}" for f in (0.25, 1.2)) for e in (1.0, 0.98)]
             cells.append(" / ".join(by_e) + " N·m")
         robust = ['controller.law="robust"', f"controller.k_ph={k}"]
         print(f"| {k:g} | {peaks(robust)} | " + " | ".join(cells) + " |", flush=True)

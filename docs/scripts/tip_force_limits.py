@@ -10,9 +10,8 @@ to four minutes in one process.
 
 from __future__ import annotations
 
-import math
-
 from crtube.controller import paper_case, simulate
+from log_bisection import largest_held
 
 LOW, HIGH = 1e-4, 100.0       # N: the bracket; a law that holds HIGH is reported as "> 100"
 STEPS = 12                    # bisections: the bracket to within a factor 10**(6/2**12), 0.3 %
@@ -29,23 +28,19 @@ def holds(law: str, h: float, frequency: float, direction, amplitude: float) -> 
     return simulate(sc).status == "ok"
 
 
-def largest_held(law: str, h: float, frequency: float, direction) -> str:
+def capacity(law: str, h: float, frequency: float, direction) -> str:
     if not holds(law, h, frequency, direction, LOW):
         return f"< {LOW:g}"
     if holds(law, h, frequency, direction, HIGH):
         return f"> {HIGH:g}"
-    lo, hi = math.log10(LOW), math.log10(HIGH)
-    for _ in range(STEPS):
-        mid = (lo + hi) / 2
-        lo, hi = (mid, hi) if holds(law, h, frequency, direction, 10**mid) else (lo, mid)
-    return f"{10**lo:.3g}"
+    return f"{largest_held(lambda a: holds(law, h, frequency, direction, a), LOW, HIGH, STEPS):.3g}"
 
 
 def main() -> None:
     print("| law | h [s] | " + " | ".join(f"{p} ({f} Hz), {d}" for p, f in PRESETS.items() for d in DIRECTIONS) + " |")
     print("|---|---|" + "---|" * (len(PRESETS) * len(DIRECTIONS)))
     for law, h in CASES:
-        cells = [largest_held(law, h, f, d) for f in PRESETS.values() for d in DIRECTIONS.values()]
+        cells = [capacity(law, h, f, d) for f in PRESETS.values() for d in DIRECTIONS.values()]
         print(f"| {law} | {h:g} | " + " | ".join(f"{c} N" for c in cells) + " |", flush=True)
 
 
