@@ -48,6 +48,7 @@ from .fields import (
     rows,
     table,
 )
+from .jit import cache_root
 from .layouts import Law, Param, record_columns
 
 METHODS = ("fast", "fmpy", "continuous")
@@ -486,7 +487,6 @@ class Scenario:
         (plant.fmu) or the discretised rod (plant.model = "rod"), resolved against its model
         description; None for the built-in plant."""
         if self.plant.get("model", "cc") == "rod":
-            from .jit import cache_root
             n = int(self.plant.get("segments", ROD_SEGMENTS))
             path = loader.rod_fmu(n, cache_root() / "fmus")
             values: dict[str, Any] = {**self.plant_parameters(), "rho_l": self.plant.get("rho_l", ROD_RHO_L),
