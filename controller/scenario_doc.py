@@ -210,8 +210,10 @@ _RULES = """\
 - A plug-in law ([extending](extending.md)): `controller.params` names only the law's own
   parameters, and `sim.method` is `"fast"` or `"fmpy"` (the continuous path integrates the
   built-in laws' internals); the built-in laws take no `controller.params`.
-- For the laws `proposed`, `no_rl` and `no_tube`: (gamma + `mu_max`) `sim.h` < 2, gamma the mean
-  of `gamma_a` and `gamma_c` (a stable sampled sliding surface).
+- For the laws `proposed`, `no_rl`, `no_tube` and `const_mu`: `sim.h` · (2 μ + γ) < 2, γ the mean
+  of `gamma_a` and `gamma_c` and μ the gain's largest value: the larger of `mu_max` and `delta`
+  (`mu_const` for `const_mu`). The sampled sliding surface moves as s' = (1 − h (2 μ + γ)) s,
+  stable only under that bound.
 - `sim.h` ≤ `sim.record_every` ≤ `sim.duration`.
 - The plant's parameters after `mismatch`, and the model's, within the plant FMU's bounds.
 - e(0) inside the tube at t = 0, or `controller.q0 = "auto"`.
