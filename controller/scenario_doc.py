@@ -114,7 +114,8 @@ def to_toml(sc: Scenario) -> str:
             components = d[section]["components"]
             _flat(lines, {k: v for k, v in d[section].items() if k != "components"}, fields, {})
             if not components:
-                lines.append('# components: [disturbances.components.NAME] tables, kind = "sine" or "step"')
+                kinds = ", ".join(f'"{k}"' for k in (*disturbances.ON_JOINTS, *disturbances.ON_TIP))
+                lines.append(f"# components: [disturbances.components.NAME] tables, kind = one of {kinds}")
             for name, c in components.items():
                 lines += ["", f"[disturbances.components.{_key(name)}]"]
                 _flat(lines, c, _COMPONENT_FIELDS, {})
