@@ -15,7 +15,7 @@ import platform
 from importlib import metadata
 from pathlib import Path
 
-from crtube.controller import plant, plugins
+from crtube.controller import fmu_session, plugins
 
 import crtube
 from crtube.checksum import code_checksum
@@ -53,7 +53,7 @@ def scenario_key(scenario) -> dict:
 
 def fmu_checksum() -> str:
     """The built-in plant FMU's content checksum."""
-    return plant.builtin_checksum()
+    return fmu_session.builtin_checksum()
 
 
 def scenario_id(scenario) -> str:

@@ -86,7 +86,7 @@ def _mapping(items: tuple[str, ...]) -> dict:
 def check_cmd(path: Path, mapping: tuple[str, ...]) -> None:
     """Whether an FMU can serve as crtube's plant (plant.fmu), and what the mapping resolves to.
     Exits 2 when neither interface can."""
-    from crtube.controller.plant_map import check
+    from crtube.fmu.plant_map import check
     with reported_errors():
         answer = check(path, _mapping(mapping))
         click.echo("\n".join(answer.lines()))

@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 from scipy.integrate import solve_ivp
 
-from . import controller_fmu, engine, law, plant, plugins, references
+from . import controller_fmu, engine, fmu_session, law, plugins, references
 from .jit import hot
 from .layouts import Law, Memory, Monitor, Param
 from .result import Result
@@ -96,9 +96,9 @@ def integrate(prep: engine.Prepared, *, method: str = "LSODA", rtol: float = 1e-
     if prep.controller_fmu is not None:
         raise ValueError(controller_fmu.continuous_refused(prep.controller_fmu.name))
     started = _time.perf_counter()
-    fmu = plant.start("ModelExchange", prep.plant, prep.x0, prep.h / prep.substeps)
-    fns = plant.library().functions
-    wires = plant.wiring()
+    fmu = fmu_session.start("ModelExchange", prep.plant, prep.x0, prep.h / prep.substeps)
+    fns = fmu_session.library().functions
+    wires = fmu_session.wiring()
     mem, ws = prep.memory(), engine.scratch(prep.neurons)
     args = (prep.cp, prep.mp, prep.ref.arrays, prep.dist, wires.vr_in, wires.sel, mem, ws)
     comp = fmu.component

@@ -1,13 +1,5 @@
-"""A co-simulation FMU as the controller (``controller.fmu``): which of its variables crtube's
-controller signals are, checked against its model description before anything runs, and the
-calls the one compiled loop (engine.loop) makes of it.
-
-crtube's side of a controller is fixed: it writes the measured theta1, theta2, omega1, omega2
-and, where the FMU has them, the reference yr1, yr2, dyr1, dyr2, ddyr1, ddyr2; it reads the
-torques tau1, tau2. ``controller.fmu_map`` names the FMU's variable for each signal; a signal
-left out means the variable of the same name, and a reference signal the FMU lacks is then not
-sent. The FMU's own parameters are ``controller.fmu_parameters``. The checks, the binary and the
-fmpy instance are plant_map's and plant's, shared with a user's plant FMU.
+"""The controller FMU in the loop (``controller.fmu``, resolved by crtube.fmu.controller_map):
+its fmpy instance started, and the calls the one compiled loop (engine.loop) makes of it.
 
 The master's order at t_k (Gauss-Seidel, controller first, docs/extending.md): set the
 controller's inputs (measurement with crtube's noise and delay, reference) -> read tau_k ->
@@ -17,57 +9,19 @@ plant -> plant step -> controller doStep(t_k, h).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
+from crtube.fmu.controller_map import INPUTS, OUTPUTS, ControllerFMU
 
-from . import plant, plant_map, plugins
+from . import fmu_session, plugins
 from .jit import hot
 from .status import Stop
 
-FIELD = "controller.fmu"
-MAP_FIELD = "controller.fmu_map"
-MEASURED = ("theta1", "theta2", "omega1", "omega2")       # written every step
-REFERENCE = ("yr1", "yr2", "dyr1", "dyr2", "ddyr1", "ddyr2")  # written every step when the FMU has them
-INPUTS = (*MEASURED, *REFERENCE)                           # the loop's signal vector, in this order
-OUTPUTS = ("tau1", "tau2")                                 # read every step
-SIGNALS = (*INPUTS, *OUTPUTS)
-INTERFACE = "CoSimulation"                                 # crtube steps the controller, it does not integrate it
 # the FMI calls the loop makes of the controller, as ``failed`` records the one that did not return OK
 CALLS = {"2.0": ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep"), "3.0": ("fmi3SetFloat64", "fmi3GetFloat64", "fmi3DoStep")}
 SET, GET, DO_STEP = range(3)
 FMI_STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
-
-
-@dataclass(frozen=True)
-class ControllerFMU(plant_map.FMUFile):
-    """A controller FMU resolved against its model description: what the loops need of it."""
-    vr: dict                                # signal -> value reference, for each signal the FMU has
-    variables: dict                         # signal -> the FMU's variable name
-    parameters: tuple                       # (value reference, type name, value), in the order given
-    interface: str = INTERFACE
-
-    def input_signals(self) -> tuple[str, ...]:
-        """The FMU inputs crtube writes each step, in the order of INPUTS."""
-        return tuple(s for s in INPUTS if s in self.vr)
-
-
-def resolve(path: str, base_dir: str | None, mapping: dict, parameters: dict) -> ControllerFMU:
-    """Check an FMU for use as crtube's controller: refuses, naming the field, another FMI
-    version, no CoSimulation interface, a mapped variable that is missing or of the wrong
-    causality or type, and a parameter the FMU does not have or cannot take."""
-    p = plant_map.resolve_path(path, base_dir)
-    md, checksum = plant_map.describe(p, FIELD)
-    name = p.name
-    kind = plant_map.fmi_interface(md, name, INTERFACE, FIELD, FIELD, "controllers")
-    by_name = {v.name: v for v in md.modelVariables}
-    vr, names = plant_map.map_signals(by_name, mapping, SIGNALS, MAP_FIELD, name,
-                                      lambda signal: ("output",) if signal in OUTPUTS else ("input",),
-                                      tuple(s for s in SIGNALS if s not in REFERENCE))
-    params = plant_map.parameter_values(by_name, "controller.fmu_parameters", name, parameters)
-    return ControllerFMU(str(p.resolve()), name, checksum, md.fmiVersion, md.guid, kind.modelIdentifier, vr,
-                         names, params)
 
 
 def continuous_refused(name: str) -> str:
@@ -81,7 +35,7 @@ def start(ctl: ControllerFMU, x0: np.ndarray, reference0: np.ndarray):
     """This thread's fmpy instance of the controller FMU, initialised with its parameters and,
     as its inputs at t = 0, the noise-free initial state and the reference at 0 (from which a
     controller such as crtube's own decides its tube, as crtube does); ready to step."""
-    fmu, setters = plant.initialising(ctl, "crtube-controller")
+    fmu, setters = fmu_session.initialising(ctl, "crtube-controller")
     signals = ctl.input_signals()
     values = np.concatenate([x0, reference0])
     setters["Real"]([ctl.vr[s] for s in signals], [float(values[INPUTS.index(s)]) for s in signals])
@@ -92,7 +46,7 @@ def start(ctl: ControllerFMU, x0: np.ndarray, reference0: np.ndarray):
 class Calls(NamedTuple):
     """What the loop needs to co-simulate the controller FMU (engine.controller_side's Law.fmu
     branch and the doStep after the plant's step); a placeholder for every other law."""
-    set_real: Any           # the FMI calls, as ctypes function pointers (plant.FunctionTable's)
+    set_real: Any           # the FMI calls, as ctypes function pointers (fmu_session.FunctionTable's)
     get_real: Any
     do_step: Any
     comp: int               # the FMU instance
@@ -104,7 +58,7 @@ class Calls(NamedTuple):
     failed: np.ndarray      # int64[2]: the call that did not return OK (SET, GET, DO_STEP) and its status
 
 
-def calls(fns: plant.FunctionTable, comp: int, ctl: ControllerFMU | None) -> Calls:
+def calls(fns: fmu_session.FunctionTable, comp: int, ctl: ControllerFMU | None) -> Calls:
     """The loop's controller-FMU argument: ``fns`` and ``comp`` the controller's (the plant's for
     a placeholder, never called)."""
     signals = ctl.input_signals() if ctl is not None else ()

@@ -24,9 +24,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from crtube.fmu import loader, rod_variables, variables
+from crtube.fmu import controller_map, loader, plant_map, rod_variables, variables
 
-from . import controller_fmu, disturbances, law, nominal, plant_map, plugins, references
+from . import controller_fmu, disturbances, law, nominal, plugins, references
 from .fields import (
     CHOICE,
     FILE,
@@ -114,7 +114,7 @@ FIELDS: tuple[Field, ...] = (
           "([extending](extending.md#a-controller-fmu)); a relative path is the scenario's (campaign's) folder's; "
           "controller.law is then only a label"),
     Field(C, "fmu_map", NAMES, None, {}, "with controller.fmu: the FMU's variable for each of crtube's controller "
-          f"signals ({', '.join(controller_fmu.SIGNALS)}); a signal left out is the variable of its own name"),
+          f"signals ({', '.join(controller_map.SIGNALS)}); a signal left out is the variable of its own name"),
     Field(C, "fmu_parameters", VALUES, None, {}, "with controller.fmu: the FMU's own parameters, by name"),
     Field(C, "boundary", CHOICE, None, "tube", "the paper's monotone tube or a classic funnel",
           choices=tuple(law.BOUNDARIES)),
@@ -539,13 +539,13 @@ class Scenario:
             raise ValueError(f"disturbances.components.{tips[0]}: a tip force needs the plant's F_tip_x, F_tip_z "
                              f"inputs, which {user.name} does not have (plant.map)")
 
-    def controller_fmu(self) -> controller_fmu.ControllerFMU | None:
+    def controller_fmu(self) -> controller_map.ControllerFMU | None:
         """The controller FMU (controller.fmu) resolved against its model description, or None
         for a law."""
         c = self.controller
         if not c.get("fmu"):
             return None
-        return controller_fmu.resolve(c["fmu"], self.base_dir, c["fmu_map"], c["fmu_parameters"])
+        return controller_map.resolve(c["fmu"], self.base_dir, c["fmu_map"], c["fmu_parameters"])
 
     def _check_controller_fmu(self) -> None:
         """What a controller FMU cannot take, refused naming the field."""

@@ -7,9 +7,10 @@ import time as _time
 
 import numpy as np
 import pandas as pd
+from crtube.fmu import controller_map
 from fmpy.fmi1 import FMICallException
 
-from . import controller_fmu, engine, metrics, plant, plugins
+from . import controller_fmu, engine, fmu_session, metrics, plugins
 from .result import BUILT_IN, CONTROLLER_FMU, Result
 from .scenario import METHODS, Scenario
 from .status import Status, Stop, classify
@@ -49,15 +50,15 @@ def run(prep: engine.Prepared, method: str, timeout: float | None = None) -> Res
     started = _time.perf_counter()
     user = prep.plant_fmu
     if user is None:
-        fmu = plant.start(prep.interface, prep.plant, prep.x0, prep.h / prep.substeps)
+        fmu = fmu_session.start(prep.interface, prep.plant, prep.x0, prep.h / prep.substeps)
         x = prep.x0.copy()
         xs = x  # the built-in plant's continuous states are the measurement itself
     else:
-        fmu, x, xs = plant.start_user(user, prep.x0)
+        fmu, x, xs = fmu_session.start_user(user, prep.x0)
         if not np.all(np.abs(x - prep.x0) <= START_TOLERANCE * np.maximum(1.0, np.abs(prep.x0))):
             return _refused_start(prep, user, x, method, _time.perf_counter() - started)
     fns, comp = _calls(user, fmu, method, "plant.fmu")
-    wires = plant.wiring(user)
+    wires = fmu_session.wiring(user)
     rec, judge, mem = prep.record(), prep.judge(), prep.memory()
     ext, slow = plugins.external(prep.scenario, prep.mp, mem)
     try:
@@ -88,7 +89,7 @@ def run(prep: engine.Prepared, method: str, timeout: float | None = None) -> Res
     return Result(df, status, message, prep.scenario, m, method, law_path=_law_path(prep))
 
 
-def _controller_calls(prep: engine.Prepared, plant_fns: plant.FunctionTable, method: str) -> controller_fmu.Calls:
+def _controller_calls(prep: engine.Prepared, plant_fns: fmu_session.FunctionTable, method: str) -> controller_fmu.Calls:
     """The loop's controller-FMU argument: the started controller FMU's calls on ``method``'s
     path, or a placeholder made of the plant's (never called) for a law."""
     ctl = prep.controller_fmu
@@ -96,15 +97,15 @@ def _controller_calls(prep: engine.Prepared, plant_fns: plant.FunctionTable, met
         return controller_fmu.calls(plant_fns, 0, None)
     yr, dyr, ddyr = prep.ref(0.0)
     fmu = controller_fmu.start(ctl, prep.x0, np.concatenate([yr, dyr, ddyr]))
-    return controller_fmu.calls(*_calls(ctl, fmu, method, controller_fmu.FIELD), ctl)
+    return controller_fmu.calls(*_calls(ctl, fmu, method, controller_map.FIELD), ctl)
 
 
-def _calls(user, fmu, method: str, field: str) -> tuple[plant.FunctionTable, int]:
+def _calls(user, fmu, method: str, field: str) -> tuple[fmu_session.FunctionTable, int]:
     """The function table and instance handle the loop calls an FMU through on ``method``'s path:
     its binary's functions (fast), or fmpy's Python API (fmpy)."""
     if method != "fast":
-        return plant.fmpy_functions(fmu), fmu.component
-    lib = plant.library(user, field)
+        return fmu_session.fmpy_functions(fmu), fmu.component
+    lib = fmu_session.library(user, field)
     return lib.functions, lib.handle(fmu)
 
 

@@ -4,6 +4,9 @@
 - :mod:`crtube.fmu.build` — generates the model description and compiles the FMU
 - :mod:`crtube.fmu.loader` — the installed FMU, its model description, fmpy instances
 - :mod:`crtube.fmu.open_loop` — a plain fmpy open-loop run (torques held constant)
+- :mod:`crtube.fmu.fmu_file` — reading any FMU file: identity, checksum, model description
+- :mod:`crtube.fmu.plant_map`, :mod:`crtube.fmu.controller_map` — crtube's signals on a plant's or a
+  controller FMU's variables
 """
 
 from .build import BuildError, build_fmu

@@ -152,8 +152,8 @@ def test_a_controller_fmu_error_is_a_failed_run_and_a_non_finite_torque_a_diverg
     assert failed.status == "failed" and failed.message == ("the control law reported a failure at t = 0 s: "
                                                             "CrtubeController.fmu: fmi2GetReal returned Error")
     # an FMU that hands out a NaN torque: withheld from the plant, the run diverged
-    from crtube.controller import plant
-    real = plant.fmpy_functions
+    from crtube.controller import fmu_session
+    real = fmu_session.fmpy_functions
 
     def nan_after(fmu):
         fns = real(fmu)
@@ -168,8 +168,8 @@ def test_a_controller_fmu_error_is_a_failed_run_and_a_non_finite_torque_a_diverg
             if calls[0] > NAN_FROM_STEP:
                 (ctypes.c_double * n).from_address(values)[0] = math.nan
             return status
-        return fns._replace(get_real=plant.PROTOTYPES["get_real"](get_real))
-    monkeypatch.setattr(plant, "fmpy_functions", nan_after)
+        return fns._replace(get_real=fmu_session.PROTOTYPES["get_real"](get_real))
+    monkeypatch.setattr(fmu_session, "fmpy_functions", nan_after)
     diverged = simulate(as_fmu(case1("robust", 0.02), native["robust"]), method="fmpy")
     assert diverged.status == "diverged" and "torque was not finite" in diverged.message, diverged.message
     assert diverged.metrics()["t_reached"] == pytest.approx(NAN_FROM_STEP * H)

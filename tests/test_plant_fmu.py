@@ -20,8 +20,8 @@ from click.testing import CliRunner
 from crtube.campaigns import identity, load, run
 from crtube.cli.main import cli
 from crtube.controller import Scenario, paper_case, simulate
-from crtube.controller.plant_map import resolve
 from crtube.fmu import build_fmu, fmu_path
+from crtube.fmu.plant_map import resolve
 
 ARM_SOURCE = (Path(__file__).resolve().parent / "plants" / "two_link_arm.py").read_text()
 ARM_MAP = {"theta1": "q1", "theta2": "q2", "omega1": "w1", "omega2": "w2", "tau1": "u1", "tau2": "u2"}
@@ -232,12 +232,12 @@ def test_the_rod_plant_runs_in_the_loop_and_says_what_it_cannot_take():
 def test_an_fmu_that_asks_for_event_mode_is_a_failed_run_not_a_wrong_one(monkeypatch):
     """fmi2CompletedIntegratorStep is made at each accepted step's end when the FMU needs it; an FMU
     that asks for event mode there gets a failed run, as crtube's masters locate no events."""
-    from crtube.controller import plant
+    from crtube.controller import fmu_session
     from fmpy.fmi2 import FMU2Model
     sc = paper_case(1).with_overrides([f'plant.fmu="{fmu_path()}"', 'sim.method="fmpy"', "sim.substeps=2"])
     plain = simulate(sc, duration=0.01).to_pandas()
-    wiring = plant.wiring
-    monkeypatch.setattr(plant, "wiring", lambda user=None: wiring(user)._replace(completed=True))
+    wiring = fmu_session.wiring
+    monkeypatch.setattr(fmu_session, "wiring", lambda user=None: wiring(user)._replace(completed=True))
     calls = []
 
     def completed(self, noSetFMUStatePriorToCurrentPoint=True):

@@ -15,7 +15,7 @@ import time
 
 import fmpy
 import numpy as np
-from crtube.controller import paper_case, plant
+from crtube.controller import fmu_session, paper_case
 from fmpy.fmi2 import FMU2Slave
 from scipy.integrate import solve_ivp
 
@@ -32,8 +32,8 @@ def drift(segments: int, t_end: float) -> tuple[float, int, float]:
                                        "plant.J2=3.06e-7"])
     user = sc.plant_fmu()
     assert user is not None
-    fmu, _, _ = plant.start_user(user, np.zeros(4))
-    fns, comp, n = plant.library(user).functions, fmu.component, user.n_states
+    fmu, _, _ = fmu_session.start_user(user, np.zeros(4))
+    fns, comp, n = fmu_session.library(user).functions, fmu.component, user.n_states
     md_vr = {v.name: v.valueReference for v in fmpy.read_model_description(user.path).modelVariables}
     energy_vr = (ctypes.c_uint * 2)(md_vr["E_kin"], md_vr["E_pot"])
     out = np.zeros(2)

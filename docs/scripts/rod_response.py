@@ -13,7 +13,7 @@ from __future__ import annotations
 import ctypes
 
 import numpy as np
-from crtube.controller import nominal, paper_case, plant
+from crtube.controller import fmu_session, nominal, paper_case
 
 SEGMENTS = (1, 2, 5, 10, 20)
 
@@ -22,7 +22,7 @@ def rod_response(segments: int) -> np.ndarray:
     """The 2 x 2 matrix d(omega)/dt per unit tau of the rod at rest."""
     user = paper_case(1).with_overrides(['plant.model="rod"', f"plant.segments={segments}"]).plant_fmu()
     assert user is not None
-    fmu, _, _ = plant.start_user(user, np.zeros(4))
+    fmu, _, _ = fmu_session.start_user(user, np.zeros(4))
     n = user.n_states
     columns = []
     for tau in ((1.0, 0.0), (0.0, 1.0)):

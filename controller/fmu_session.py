@@ -1,8 +1,9 @@
-"""The plant session: each FMU binary loaded once per process, its function table, one instance
-per thread and interface, and the initialisation every path shares.
+"""The FMU session: each FMU binary (the built-in plant's, or any FMU file crtube is given, as
+plant or controller) loaded once per process, its function table, one instance per thread and
+interface, and the initialisation every path shares.
 
-Libraries are keyed by the FMU's content checksum, so another plant FMU can sit beside the
-built-in one. A library is never unloaded: compiled loops hold its function addresses.
+Libraries are keyed by the FMU's content checksum, so another FMU can sit beside the built-in
+plant. A library is never unloaded: compiled loops hold its function addresses.
 """
 
 from __future__ import annotations
@@ -10,22 +11,18 @@ from __future__ import annotations
 import atexit
 import ctypes
 import functools
-import hashlib
 import threading
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from crtube.fmu import loader
+from crtube.fmu.fmu_file import FMUFile, fmu_checksum
+from crtube.fmu.plant_map import PlantFMU
 from crtube.fmu.variables import FORCES, STATES
 
 from .jit import cache_root
-
-if TYPE_CHECKING:
-    from .controller_fmu import ControllerFMU
-    from .plant_map import PlantFMU
 
 FMI_OK = 0
 FMI_ERROR = 3
@@ -67,7 +64,7 @@ class FunctionTable(NamedTuple):
 
 
 @dataclass(frozen=True)
-class PlantLibrary:
+class FMULibrary:
     checksum: str
     cdll: ctypes.CDLL
     functions: FunctionTable
@@ -102,16 +99,7 @@ def _address(cdll: ctypes.CDLL, name: str) -> int | None:
         return None
 
 
-def fmu_checksum(path: str | Path) -> str:
-    """SHA-256 over an FMU's entries (binary, modelDescription, sources), not the zip's bytes."""
-    h = hashlib.sha256()
-    with zipfile.ZipFile(path) as zf:
-        for name in sorted(zf.namelist()):
-            h.update(name.encode() + b"\0" + zf.read(name) + b"\0")
-    return h.hexdigest()
-
-
-_LIBRARIES: dict[str, PlantLibrary] = {}
+_LIBRARIES: dict[str, FMULibrary] = {}
 _LOCK = threading.Lock()
 
 
@@ -142,8 +130,8 @@ def _bind(call: str, cdll: ctypes.CDLL, names: dict[str, str]):
         return PROTOTYPES[call](_refuse)
 
 
-def library(user: PlantFMU | ControllerFMU | None = None, field: str = "plant.fmu") -> PlantLibrary:
-    """The binary of the built-in plant, or of a user's FMU (a plant, or the controller FMU:
+def library(user: FMUFile | None = None, field: str = "plant.fmu") -> FMULibrary:
+    """The binary of the built-in plant, or of an FMU file (a plant, or the controller FMU:
     ``field`` names it in a refusal), loaded once for the life of the process. An FMI 3.0 FMU's
     calls go through fmu/c/fmi3_calls.c, built on first use."""
     key = builtin_checksum() if user is None else user.checksum
@@ -160,7 +148,7 @@ def library(user: PlantFMU | ControllerFMU | None = None, field: str = "plant.fm
             calls = ctypes.CDLL(str(loader.fmi3_calls(cache_root() / "fmi3"))) if fmi3 else cdll
             names = _FMI3_CALLS if fmi3 else _FMI2_NAMES
             functions = FunctionTable(**{k: _bind(k, calls, names) for k in PROTOTYPES}, clock_gettime=_clock_gettime)
-            lib = _LIBRARIES[key] = PlantLibrary(key, cdll, functions, fmi3)
+            lib = _LIBRARIES[key] = FMULibrary(key, cdll, functions, fmi3)
     return lib
 
 
@@ -244,8 +232,8 @@ def start_user(user: PlantFMU, x0) -> tuple[Any, np.ndarray, np.ndarray]:
     return fmu, x, xs
 
 
-def initialising(user: PlantFMU | ControllerFMU, instance_name: str) -> tuple[Any, dict]:
-    """This thread's fmpy instance of a user's FMU (a plant, or the controller FMU), reset, in
+def initialising(user: FMUFile, instance_name: str) -> tuple[Any, dict]:
+    """This thread's fmpy instance of an FMU file (a plant, or the controller FMU), reset, in
     initialisation mode at t = 0 with its own parameters set; and its setters by type name, for
     the caller to set what else it starts from before fmi2ExitInitializationMode. Reused between
     runs of one thread, as the built-in plant's is."""
@@ -265,7 +253,7 @@ def initialising(user: PlantFMU | ControllerFMU, instance_name: str) -> tuple[An
     return fmu, setters
 
 
-def _instantiate_user(user: PlantFMU | ControllerFMU, instance_name: str):
+def _instantiate_user(user: FMUFile, instance_name: str):
     from fmpy import fmi2, fmi3
     module, kind = (fmi3, "FMU3") if user.fmi_version == "3.0" else (fmi2, "FMU2")
     cls = getattr(module, kind + ("Model" if user.interface == "ModelExchange" else "Slave"))
