@@ -14,14 +14,11 @@ naming them lets a campaign sweep one of their fields.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
 from .fields import CHOICE, DIRECTION, JOINTS, NUMBER, REQUIRED, Field
-
-if TYPE_CHECKING:
-    from .scenario import Scenario
 
 COMPONENT = "disturbances.components.NAME"
 SINES, STEPS = ("sine", "tip_sine"), ("step", "tip_step")
@@ -94,10 +91,11 @@ def component_rows(components: dict) -> ComponentRows:
     return rows
 
 
-def build(sc: Scenario, t_end: float, noise_seed: int | None = None) -> Disturbances:
-    d = sc.disturbances
+def build(d: dict, seed: int, t_end: float) -> Disturbances:
+    """A run's disturbances (a scenario's resolved ``disturbances`` table) over ``t_end``, its
+    noise drawn from ``seed``."""
     # one generator per noise source, so adding one source leaves the others' realisations alone
-    seeds = np.random.SeedSequence(int(sc.sim["seed"] if noise_seed is None else noise_seed)).spawn(3)
+    seeds = np.random.SeedSequence(int(seed)).spawn(3)
     rngs = [np.random.default_rng(s) for s in seeds]
     rows = component_rows(d.get("components", {}))
     return Disturbances(

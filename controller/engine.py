@@ -1,8 +1,8 @@
 """Sampled-data co-simulation: the controller every h with zero-order hold, the plant FMU over h.
 
 One compiled loop, ``loop``, serves both sampled masters; only its function table differs:
-- ``fast``: the FMU binary's own C functions (crtube.controller.plant.library);
-- ``fmpy``: the same calls made through fmpy's Python API (plant.fmpy_functions), the
+- ``fast``: the FMU binary's own C functions (crtube.controller.fmu_session.library);
+- ``fmpy``: the same calls made through fmpy's Python API (fmu_session.fmpy_functions), the
   reference path.
 The loop is cached on disk (crtube.controller.jit), so a new process does not compile it again.
 """
@@ -58,7 +58,8 @@ class Prepared:
         self.rec_every = max(1, round(sim["record_every"] / self.h))
         self.substeps = int(sim["substeps"])
         self.neurons = int(sc.controller["neurons"])
-        self.dist = disturbances.build(sc, self.n_steps * self.h, noise_seed)
+        self.dist = disturbances.build(sc.disturbances, sc.sim["seed"] if noise_seed is None else noise_seed,
+                                       self.n_steps * self.h)
         self.x0 = np.array([*sc.initial["theta"], *sc.initial["omega"]], dtype=float)
         self.e0 = sc.initial_error(self.ref)
         self.interface = sim["interface"]

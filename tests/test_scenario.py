@@ -207,7 +207,7 @@ def test_components_are_rows_of_the_sines_and_steps_arrays():
     assert named.disturbances["components"]["respiration"]["phase"] == 0.0
     sines = "[[1, 0.01, 3.0, 0.5], [1, 0.05, 0.25, 0.0], [2, 0.05, 0.25, 0.0]]"
     rows = paper_case(1).with_overrides([f"disturbances.sines={sines}", "disturbances.steps=[[2, 0.1, -0.2]]"])
-    a, b = disturbances.build(named, 1.0), disturbances.build(rows, 1.0)
+    a, b = (disturbances.build(sc.disturbances, sc.sim["seed"], 1.0) for sc in (named, rows))
     assert np.array_equal(a.sines, b.sines) and np.array_equal(a.steps, b.steps)
     ra = simulate(named, duration=0.2).to_pandas()
     rb = simulate(rows, duration=0.2).to_pandas()
@@ -217,7 +217,8 @@ def test_components_are_rows_of_the_sines_and_steps_arrays():
 def test_the_order_components_are_written_in_does_not_change_the_run():
     one = {"a": RESPIRATION, "b": {**RESPIRATION, "amplitude": 0.03, "frequency": 1.7}}
     two = dict(reversed(one.items()))
-    build = [disturbances.build(Scenario.from_dict({"disturbances": {"components": c}}), 1.0) for c in (one, two)]
+    build = [disturbances.build(Scenario.from_dict({"disturbances": {"components": c}}).disturbances, 0, 1.0)
+             for c in (one, two)]
     assert np.array_equal(build[0].sines, build[1].sines)
 
 
