@@ -35,6 +35,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 from crtube.controller.metrics import METRICS
+from crtube.fmu.atomic_write import replacing, write_bytes
 
 # One sync of the whole file system per batch: one syncfs costs what two fsyncs do (a 3 MB
 # series and its entry, ~8 ms here), and a batch of four runs costs little more than one.
@@ -55,22 +56,6 @@ RUN_COLUMNS: dict[str, tuple[str, str]] = {
 
 class FolderInUse(ValueError):
     """Another process holds the output folder's lock."""
-
-
-def _atomic_write(path: Path, data: bytes, *, sync: bool = True) -> None:
-    """``data`` under ``path``, whole or not at all; ``sync=False`` leaves the fsync to the
-    caller's next ``_syncfs``."""
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            if sync:
-                os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)  # a full disk must not leave half files behind
-        raise
 
 
 _SYNCFS = getattr(ctypes.CDLL(None, use_errno=True), "syncfs", None)  # Linux
@@ -169,11 +154,12 @@ class Store:
     def create(self, source: str, manifest: dict) -> None:
         self.journal.mkdir(parents=True, exist_ok=True)
         self.series.mkdir(exist_ok=True)
-        _atomic_write(self.out / "campaign.toml", source.encode())
+        write_bytes(self.out / "campaign.toml", source.encode(), sync=True)
         self.write_manifest(manifest)
 
     def write_manifest(self, manifest: dict) -> None:
-        _atomic_write(self.out / "manifest.json", json.dumps(manifest, indent=2, default=_json_default).encode())
+        write_bytes(self.out / "manifest.json", json.dumps(manifest, indent=2, default=_json_default).encode(),
+                    sync=True)
 
     # ---- runs ---------------------------------------------------------------------------
 
@@ -236,7 +222,7 @@ class Store:
         whose bytes come back (Dask)."""
         d = self.series / f"run_id={run_id}"
         d.mkdir(exist_ok=True)
-        _atomic_write(d / "part-0.parquet", data, sync=False)  # synced with its journal entry
+        write_bytes(d / "part-0.parquet", data)  # synced with its journal entry
         return {"series_bytes": len(data), "series_sha256": hashlib.sha256(data).hexdigest()}
 
     def record(self, row: dict, series: dict | None) -> None:
@@ -250,8 +236,7 @@ class Store:
                 d.rmdir()
             series = {"series_bytes": None, "series_sha256": None}
         row = {**row, **series}
-        _atomic_write(self.journal / f"{rid}.json", json.dumps(row, default=_json_default, allow_nan=True).encode(),
-                      sync=False)
+        write_bytes(self.journal / f"{rid}.json", json.dumps(row, default=_json_default, allow_nan=True).encode())
         self.unsynced += 1
         if self.unsynced >= SYNC_RUNS or time.monotonic() - self.synced_at >= SYNC_SECONDS:
             self.sync()
@@ -287,13 +272,8 @@ class Store:
         all_units = {name: unit for name, (_, unit) in RUN_COLUMNS.items() if unit} | units
         table = table.replace_schema_metadata({b"crtube.units": json.dumps(
             {k: v for k, v in all_units.items() if k in columns}, sort_keys=True).encode()})
-        tmp = self.out / f".runs.parquet.tmp{os.getpid()}"
-        try:
+        with replacing(self.out / "runs.parquet") as tmp:
             pq.write_table(table, tmp)
-            os.replace(tmp, self.out / "runs.parquet")
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
         return table
 
 

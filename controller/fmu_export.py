@@ -17,6 +17,8 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
+from crtube.fmu.atomic_write import replacing
+
 from . import fmu_native, plugins
 from .scenario import Scenario
 
@@ -121,11 +123,9 @@ def _complete_python_description(fmu: Path) -> None:
     root.attrib.pop("generationDateAndTime", None)
     ET.indent(root)
     entries[info] = b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8")
-    tmp = fmu.with_suffix(".fmu.tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+    with replacing(fmu) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
         for i, data in entries.items():
             zf.writestr(i, data)
-    tmp.replace(fmu)
 
 
 # ---- the closed loop as an SSP 1.0 system ------------------------------------------------------------

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import hashlib
 import math
-import os
 import struct
 import sys
 import tempfile
@@ -37,6 +36,7 @@ from typing import Any
 import numpy as np
 from crtube.fmu import build
 from crtube.fmu import variables as plant_variables
+from crtube.fmu.atomic_write import replacing
 
 from . import law, references
 from .jit import cache_root
@@ -379,11 +379,9 @@ def binary(fmi_version: int = 2, cc: list[str] | None = None) -> Path:
         tmp = Path(tmp_name)
         (tmp / LAYOUT_HEADER).write_text(layout_header())
         (tmp / VARIABLES_HEADER).write_text(variables_header(tok))
-        out = tmp / lib.name
-        build.compile_library(cc, [_source_path(n) for n in c_sources(fmi_version)], [tmp, C_DIR, build.C_DIR], out)
-        staged = lib.with_name(f"{lib.name}.{os.getpid()}.tmp")
-        staged.write_bytes(out.read_bytes())
-        os.replace(staged, lib)
+        with replacing(lib) as staged:
+            build.compile_library(cc, [_source_path(n) for n in c_sources(fmi_version)], [tmp, C_DIR, build.C_DIR],
+                                  staged)
     return lib
 
 

@@ -28,9 +28,11 @@ from pathlib import Path
 try:  # a package module at run time, a loose file when setup.py loads it before installation
     from . import rod_variables as R
     from . import variables as V
+    from .atomic_write import replacing
 except ImportError:
     import rod_variables as R  # type: ignore[no-redef]
     import variables as V  # type: ignore[no-redef]
+    from atomic_write import replacing  # type: ignore[no-redef]
 
 HERE = Path(__file__).resolve().parent
 C_DIR = HERE / "c"
@@ -87,7 +89,8 @@ def rod_spec(segments: int) -> ModelSpec:
                      "segments per section, crtube",
                      R.variables(segments), R.states(segments), R.UNITS,
                      ("rod.c", "rod_plant.c", "fmu_core.c", "plant_instance.c"),
-                     ("rod.h", "plant_physics.h", "fmu_core.h", "instance.h"), ("variables.py", "rod_variables.py"),
+                     ("rod.h", "plant_physics.h", "fmu_core.h", "instance.h"),
+                     ("variables.py", "rod_variables.py"),
                      f"{R.MODEL_NAME}:{segments}",
                      (("ROD_SEGMENTS", segments), ("CRT_WORK_SIZE", R.work_size(segments))))
 
@@ -334,14 +337,12 @@ def binary_dir(fmi_version: int = 2) -> tuple[str, str]:
 def write_zip(path: Path, files: dict[str, bytes]) -> None:
     """An FMU (or SSP) archive of ``files`` (name -> bytes), written atomically."""
     # Fixed timestamps and order: the same sources and compiler give the same archive.
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+    with replacing(path) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
         for name in sorted(files):
             info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
             info.external_attr = 0o644 << 16
             info.compress_type = zipfile.ZIP_DEFLATED
             zf.writestr(info, files[name])
-    os.replace(tmp, path)
 
 
 def compile_library(cc: list[str], sources: list[Path], include_dirs: list[Path], lib: Path) -> None:

@@ -8,7 +8,6 @@ from __future__ import annotations
 import atexit
 import functools
 import hashlib
-import os
 import shutil
 import sys
 import tempfile
@@ -16,6 +15,7 @@ import zipfile
 from pathlib import Path
 
 from . import build
+from .atomic_write import replacing
 
 FMU_PATH = build.HERE / build.FMU_NAME
 
@@ -53,27 +53,18 @@ def fmu_path() -> Path:
                               "run `pip install .` (or `pip install -e .`) again") from None
 
 
-def _built_once(path: Path, build_into) -> Path:
-    """``path``, made by ``build_into(folder)`` (which returns what it wrote) unless it is there:
-    workers of one campaign may race to build it, each in a folder of its own, the first rename
-    winning."""
-    if not path.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=".build-", dir=path.parent))
-        try:
-            os.replace(build_into(tmp), path)
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
-    return path
-
+# Workers of one campaign may race to build the same file: each writes it whole under a name of
+# its own and renames it into place (atomic_write), so none ever finds half of one.
 
 @functools.cache
 def rod_fmu(segments: int, folder: Path) -> Path:
     """The discretised-rod plant of ``segments`` segments per section, built once per version of its
     sources into ``folder``/<source checksum>/."""
     spec = build.rod_spec(segments)
-    return _built_once(folder / build.source_checksum(spec)[:16] / spec.fmu_name,
-                       lambda tmp: build.build_fmu(tmp, spec=spec))
+    path = folder / build.source_checksum(spec)[:16] / spec.fmu_name
+    if not path.exists():
+        build.build_fmu(path.parent, spec=spec)
+    return path
 
 
 @functools.cache
@@ -82,12 +73,12 @@ def fmi3_calls(folder: Path) -> Path:
     once per version of its source into ``folder``/<checksum>/."""
     source = build.C_DIR / "fmi3_calls.c"
     digest = hashlib.sha256(source.read_bytes() + " ".join(build.CFLAGS).encode()).hexdigest()[:16]
-    name = "libcrtube_fmi3" + build.binary_dir(2)[1]
-
-    def compiled(tmp: Path) -> Path:
-        build.compile_library(build.find_compiler(), [source], [], tmp / name)
-        return tmp / name
-    return _built_once(folder / digest / name, compiled)
+    lib = folder / digest / ("libcrtube_fmi3" + build.binary_dir(2)[1])
+    if not lib.exists():
+        lib.parent.mkdir(parents=True, exist_ok=True)
+        with replacing(lib) as tmp:
+            build.compile_library(build.find_compiler(), [source], [], tmp)
+    return lib
 
 
 @functools.cache
