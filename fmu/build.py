@@ -38,7 +38,7 @@ HERE = Path(__file__).resolve().parent
 C_DIR = HERE / "c"
 C_COMMON = ("robot.c", "robot_plant.c", "fmu_core.c", "plant_instance.c")
 C_GLUE = {2: "fmi2_glue.c", 3: "fmi3_glue.c"}
-C_HEADERS = ("robot.h", "plant_physics.h", "fmu_core.h", "instance.h")
+C_HEADERS = ("robot.h", "plant_physics.h", "fmu_core.h", "instance.h", "fp_contract.h")
 FMI_VERSIONS = tuple(C_GLUE)
 
 
@@ -89,7 +89,7 @@ def rod_spec(segments: int) -> ModelSpec:
                      "segments per section, crtube",
                      R.variables(segments), R.states(segments), R.UNITS,
                      ("rod.c", "rod_plant.c", "fmu_core.c", "plant_instance.c"),
-                     ("rod.h", "plant_physics.h", "fmu_core.h", "instance.h"),
+                     ("rod.h", "plant_physics.h", "fmu_core.h", "instance.h", "fp_contract.h"),
                      ("variables.py", "rod_variables.py"),
                      f"{R.MODEL_NAME}:{segments}",
                      (("ROD_SEGMENTS", segments), ("CRT_WORK_SIZE", R.work_size(segments))))

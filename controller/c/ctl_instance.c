@@ -21,11 +21,7 @@
 #include "ctl_reference.h"
 #include "instance.h"
 
-#if defined(__clang__)
-#pragma clang fp contract(off)
-#elif defined(__GNUC__)
-#pragma GCC optimize("fp-contract=off")
-#endif
+#include "fp_contract.h"
 
 #define MEM_SIZE (MEM_WEIGHTS + 4 * MAX_NEURONS)
 #define MAX_TABLE_BREAKS 10000000

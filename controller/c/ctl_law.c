@@ -4,13 +4,7 @@
 
 #include "ctl_law.h"
 
-/* As robot.c: results must not depend on fused multiply-add (buildDescription.xml passes
- * -ffp-contract=off too). */
-#if defined(__clang__)
-#pragma clang fp contract(off)
-#elif defined(__GNUC__)
-#pragma GCC optimize("fp-contract=off")
-#endif
+#include "fp_contract.h"
 
 RobotParams ctl_model(const double *mp) {
     RobotParams p = {mp[MP_l1], mp[MP_l2], mp[MP_m1], mp[MP_m2], mp[MP_E], mp[MP_I], mp[MP_J1], mp[MP_J2],

@@ -5,11 +5,7 @@
 #include "crtube_law_layout.h"
 #include "ctl_reference.h"
 
-#if defined(__clang__)
-#pragma clang fp contract(off)
-#elif defined(__GNUC__)
-#pragma GCC optimize("fp-contract=off")
-#endif
+#include "fp_contract.h"
 
 static void sine(const double *p, double t, double yr[2], double dyr[2], double ddyr[2]) {
     double s = sin(p[3] * t), c = cos(p[3] * t);

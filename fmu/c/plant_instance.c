@@ -11,11 +11,7 @@
 #include "instance.h"
 #include "plant_physics.h"
 
-#if defined(__clang__)
-#pragma clang fp contract(off)
-#elif defined(__GNUC__)
-#pragma GCC optimize("fp-contract=off")
-#endif
+#include "fp_contract.h"
 
 /* Everything an FMU state holds of the plant: plain data, no pointers. */
 typedef struct {

@@ -4,13 +4,7 @@
 
 #include "robot.h"
 
-/* Results must not depend on fused multiply-add. The build passes -ffp-contract=off; these
- * pragmas keep that promise when another tool (fmpy's CMake source build) compiles sources/. */
-#if defined(__clang__)
-#pragma clang fp contract(off)
-#elif defined(__GNUC__)
-#pragma GCC optimize("fp-contract=off")
-#endif
+#include "fp_contract.h"
 
 /* Taylor coefficients in t^2 (see docs/plant-model.md), for |t| < 1:
  * alpha = sum A[n] t^2n, beta = t sum B[n] t^2n, alpha' = t sum DA[n] t^2n, beta' = sum DB[n] t^2n.

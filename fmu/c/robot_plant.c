@@ -4,11 +4,7 @@
 #include "plant_physics.h"
 #include "robot.h"
 
-#if defined(__clang__)
-#pragma clang fp contract(off)
-#elif defined(__GNUC__)
-#pragma GCC optimize("fp-contract=off")
-#endif
+#include "fp_contract.h"
 
 static RobotParams params_of(const double *r, const int *i) {
     RobotParams p = {r[VR_l1], r[VR_l2], r[VR_m1], r[VR_m2], r[VR_E], r[VR_I], r[VR_J1], r[VR_J2],

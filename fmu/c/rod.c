@@ -22,12 +22,7 @@
 
 #include "rod.h"
 
-/* Results must not depend on fused multiply-add, as in robot.c. */
-#if defined(__clang__)
-#pragma clang fp contract(off)
-#elif defined(__GNUC__)
-#pragma GCC optimize("fp-contract=off")
-#endif
+#include "fp_contract.h"
 
 /* Planar moment of a force b at lever a, positive in the sense of the bending angle
  * (from +z towards +x): a_z b_x - a_x b_z. */

@@ -4,11 +4,7 @@
 #include "plant_physics.h"
 #include "rod.h"
 
-#if defined(__clang__)
-#pragma clang fp contract(off)
-#elif defined(__GNUC__)
-#pragma GCC optimize("fp-contract=off")
-#endif
+#include "fp_contract.h"
 
 #define N_JOINTS (2 * ROD_SEGMENTS)
 
