@@ -1,7 +1,8 @@
 """What a result depends on, as checksums: the run id and the provenance stored beside it.
 
 run_id = SHA-256 of the canonical resolved scenario (a user table's, plant FMU's or controller
-FMU's content, not its path), the built-in FMU's content checksum and crtube's code checksum, and for a plug-in law
+FMU's content, not its path), the built-in FMU's content checksum and crtube's code checksum (which
+covers the rod plant's sources, so planning never builds it), and for a plug-in law
 its identity (package, package version, the law's declared version). An edited install therefore never
 resumes into runs of another build. The noise seed derives from the run id.
 """
@@ -41,8 +42,9 @@ def scenario_key(scenario) -> dict:
         ref["path"] = Path(ref["path"]).name
         ref["sha256"] = hashlib.sha256(p.read_bytes()).hexdigest()
     d["reference"] = ref
-    user = scenario.plant_fmu()  # a user's FMU or the rod plant: by content, not by path
-    if user is not None:
+    if d["plant"].get("fmu"):  # a user's FMU by content, not by path (the rod plant is crtube's code)
+        user = scenario.plant_fmu()
+        assert user is not None
         d["plant"] = {**d["plant"], "fmu": user.name, "fmu_sha256": user.checksum}
     if d["controller"].get("fmu"):
         ctl = scenario.controller_fmu()

@@ -17,9 +17,11 @@ back to its own locations.
 from __future__ import annotations
 
 import os
+import types
 from pathlib import Path
 
 from numba import config, njit
+from numba.core.dispatcher import Dispatcher
 
 from crtube.checksum import code_checksum
 
@@ -57,3 +59,24 @@ def hot(func):
 def hot_loop(func):
     """Like ``hot``, for a function that runs a whole simulation: without holding Python's lock."""
     return _cached(_compile_released, func)
+
+
+_PLAIN: dict[int, dict] = {}  # id of a module's globals -> its copy with the compiled functions plain
+
+
+def interpreted(func):
+    """A ``hot`` function as plain Python, the compiled functions it calls plain too: for the few
+    calls of validation, where compiling would cost seconds and write the cache. Same operations,
+    same libm: the same numbers, only slower."""
+    return _plain(func.py_func)
+
+
+def _plain(f: types.FunctionType) -> types.FunctionType:
+    key = id(f.__globals__)
+    g = _PLAIN.get(key)
+    if g is None:
+        g = _PLAIN[key] = dict(f.__globals__)
+        for name, value in g.items():
+            if isinstance(value, Dispatcher):
+                g[name] = _plain(value.py_func)
+    return types.FunctionType(f.__code__, g, f.__name__, f.__defaults__, f.__closure__)

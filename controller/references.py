@@ -15,7 +15,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .fields import CHOICE, FILE, NUMBER, NUMBERS, PAIR, REQUIRED, TRIPLES, Field, SameAs, check_kinded, kinded_defaults
-from .jit import hot
+from .jit import hot, interpreted
 
 SINE, STEP_RAMP, MULTISINE, MIN_JERK, TABLE = range(5)
 KINDS = {"sine": SINE, "step_ramp": STEP_RAMP, "multisine": MULTISINE, "min_jerk": MIN_JERK, "table": TABLE}
@@ -43,11 +43,20 @@ class Reference:
         self.coeffs = np.zeros((1, 4, 2)) if coeffs is None else np.asarray(coeffs, dtype=float)
         self.corners = tuple(corners)  # times where y_r' jumps: the continuous reference restarts there
         self.arrays = ReferenceArrays(self.kind, self.params, self.breaks, self.coeffs)
+        self.compiled = True
 
     def __call__(self, t: float):
         yr, dyr, ddyr = np.empty(2), np.empty(2), np.empty(2)
-        evaluate(self.kind, self.params, self.breaks, self.coeffs, t, yr, dyr, ddyr)
+        (evaluate if self.compiled else interpreted(evaluate))(self.kind, self.params, self.breaks, self.coeffs, t,
+                                                               yr, dyr, ddyr)
         return yr, dyr, ddyr
+
+    def plain(self) -> Reference:
+        """The same reference evaluated in plain Python (jit.interpreted): what validation calls
+        for its few values, compiling nothing."""
+        plain = copy.copy(self)
+        plain.compiled = False
+        return plain
 
 
 _WITH_OFFSET = ("sine", "step_ramp", "multisine", "min_jerk")

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from crtube.fmu import controller_map, loader, plant_map, rod_variables, variables
+from crtube.fmu import build, controller_map, loader, plant_map, rod_variables, variables
 
 from . import controller_fmu, disturbances, law, nominal, plugins, references
 from .fields import (
@@ -48,7 +48,7 @@ from .fields import (
     rows,
     table,
 )
-from .jit import cache_root
+from .jit import cache_root, interpreted
 from .layouts import Law, Param, record_columns
 
 METHODS = ("fast", "fmpy", "continuous")
@@ -386,8 +386,8 @@ class Scenario:
                 if problem:
                     raise ValueError(f"{section}.{key}: {value!r} {problem}")
         self._check_cost()
-        ref = references.build(self.reference, self.base_dir)
-        self._check_inside_tube(ref)
+        # plain Python for these few values: validation compiles nothing and writes no cache
+        self._check_inside_tube(references.build(self.reference, self.base_dir).plain())
 
     def warnings(self) -> list[str]:
         """One line for each setting that runs but is known to serve badly (docs/robustness.md)."""
@@ -454,7 +454,7 @@ class Scenario:
         e0 = self.initial_error(ref)
         cp = self.controller_vector(ref)
         for i in range(2):
-            b_lo, b_hi, *_ = law.bounds(cp, i, 0.0)
+            b_lo, b_hi, *_ = interpreted(law.bounds)(cp, i, 0.0)
             if not b_lo < e0[i] < b_hi:
                 miss = b_lo - e0[i] if e0[i] <= b_lo else e0[i] - b_hi
                 raise ValueError(
@@ -528,16 +528,21 @@ class Scenario:
             if scaled:
                 raise ValueError(f"mismatch.{scaled[0]}: scales crtube's own plant; with plant.fmu set the FMU's "
                                  "parameters in plant.parameters")
-        user = self.plant_fmu()
-        assert user is not None
+        if model == "rod":  # crtube's own, known by its table: validation builds no FMU
+            spec = build.rod_spec(int(self.plant.get("segments", ROD_SEGMENTS)))
+            name, tip_force = spec.fmu_name, any(v.name == "F_tip_x" for v in spec.variables)
+        else:
+            user = self.plant_fmu()
+            assert user is not None
+            name, tip_force = user.name, user.has("F_tip_x")
         method = self.sim["method"]
         if method == "continuous":
-            raise ValueError(f"sim.method: the continuous path runs crtube's constant-curvature plant only; {user.name} "
+            raise ValueError(f"sim.method: the continuous path runs crtube's constant-curvature plant only; {name} "
                              'runs on "fast" or "fmpy"')
         tips = sorted(n for n, c in self.disturbances["components"].items() if c["kind"] in disturbances.ON_TIP)
-        if tips and not user.has("F_tip_x"):
+        if tips and not tip_force:
             raise ValueError(f"disturbances.components.{tips[0]}: a tip force needs the plant's F_tip_x, F_tip_z "
-                             f"inputs, which {user.name} does not have (plant.map)")
+                             f"inputs, which {name} does not have (plant.map)")
 
     def controller_fmu(self) -> controller_map.ControllerFMU | None:
         """The controller FMU (controller.fmu) resolved against its model description, or None

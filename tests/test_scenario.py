@@ -305,3 +305,73 @@ def test_toml_values_read_back_as_the_same_value_and_type(v):
     back = tomllib.loads(f"v = {toml_value(v)}")["v"]
     assert back == v and json.dumps(back) == json.dumps(v)
     assert math.isnan(tomllib.loads(f"v = {toml_value(math.nan)}")["v"])
+
+
+# ---- validation reads and checks, it never builds or writes ----------------------------------------
+
+def test_validation_evaluates_in_plain_python_what_the_loop_evaluates_compiled(tmp_path):
+    """jit.interpreted: the reference and the tube bounds validation checks are the compiled ones'
+    numbers, to the bit."""
+    from crtube.controller import law
+    from crtube.controller.jit import interpreted
+    t = np.linspace(0.0, 2.0, 9)
+    pd.DataFrame({"t": t, "y_r1": 0.2 + np.sin(t), "y_r2": 0.3 - t * t}).to_csv(tmp_path / "ref.csv", index=False)
+    specs = [paper_case(1).reference, paper_case(2).reference,
+             {"kind": "multisine", "offset": [0.1, 0.2], "components": [[0.1, 1.0, 0.3], [0.05, 3.0, 0.0]]},
+             {"kind": "min_jerk", "offset": [0.1, 0.2], "stop": [0.3, 0.3], "duration": 1.0},
+             {"kind": "table", "path": "ref.csv"}]
+    for spec in specs:
+        ref = references.build(references.resolved(spec), str(tmp_path))
+        for t in (0.0, 0.3, 1.7, 2.5, 9.0):
+            assert all(np.array_equal(a, b) for a, b in zip(ref(t), ref.plain()(t), strict=True)), (spec, t)
+    for sc in (paper_case(1), paper_case(3).with_overrides(['controller.boundary="funnel"', 'controller.q0="auto"'])):
+        cp = sc.controller_vector()
+        for i in (0, 1):
+            for t in (0.0, 0.1, 0.4, 2.0):
+                assert law.bounds(cp, i, t) == interpreted(law.bounds)(cp, i, t)
+
+
+NO_SIDE_EFFECTS = """
+import os, sys
+from pathlib import Path
+from crtube.campaigns import load, plan
+from crtube.controller import paper_case
+
+def snapshot():
+    return sorted(str(p.relative_to(root)) + ("/" if p.is_dir() else "") for root in roots for p in root.rglob("*"))
+
+roots = [Path(os.environ["CRTUBE_CACHE_DIR"]), Path(os.environ["TMPDIR"])]
+before = snapshot()  # numba makes its cache folders, empty, when crtube is imported
+sc = paper_case(1).with_overrides(['plant.model="rod"', "plant.segments=3", 'controller.law="robust"'])
+sc.validate()
+assert len(plan(load(sys.argv[1]))) == 4
+after = snapshot()
+assert after == before, sorted(set(after) ^ set(before))
+assert not any(p.is_file() for root in roots for p in root.rglob("*")), snapshot()
+"""
+
+
+def test_validating_a_rod_scenario_and_planning_its_campaign_build_and_write_nothing(tmp_path):
+    """No compilation (C or numba), no FMU extraction, no cache write: the rod FMU is built when a
+    run is prepared, not while its scenario is checked or its campaign planned."""
+    import os
+    import subprocess
+    import sys
+    campaign = tmp_path / "rod.toml"
+    campaign.write_text(textwrap.dedent("""\
+        [campaign]
+        name = "rod-plan"
+        [base]
+        reference = { kind = "sine", offset = [0.2, 0.3], amplitude = 1.0, omega = 2.0 }
+        [base.plant]
+        model = "rod"
+        [grid]
+        "controller.law" = ["proposed", "robust"]
+        "plant.segments" = [2, 4]
+        """))
+    (tmp_path / "cache").mkdir()
+    (tmp_path / "tmp").mkdir()
+    env = {**os.environ, "CRTUBE_CACHE_DIR": str(tmp_path / "cache"), "TMPDIR": str(tmp_path / "tmp")}
+    proc = subprocess.run([sys.executable, "-c", NO_SIDE_EFFECTS, str(campaign)], env=env, capture_output=True,
+                          text=True, cwd=tmp_path, check=False)
+    assert proc.returncode == 0, proc.stderr
