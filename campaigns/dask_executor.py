@@ -138,9 +138,8 @@ def _remote():
     def build():
         try:
             from crtube.campaigns import identity
-
-            import crtube
-            return {"crtube": crtube.__version__, "fmu_checksum": identity.fmu_checksum(),
+            from crtube.fmu import __version__
+            return {"crtube": __version__, "fmu_checksum": identity.fmu_checksum(),
                     "code_checksum": identity.code_checksum()}
         except Exception as exc:  # noqa: BLE001 -- reported to the coordinator, which refuses the worker
             return {"error": f"{type(exc).__name__}: {exc}"}
@@ -183,11 +182,11 @@ def _remote():
 
 
 def _expected(expected) -> dict:
-    import crtube
+    from crtube.fmu import __version__
 
     from . import identity
     fmu, code = tuple(expected) if expected else (identity.fmu_checksum(), identity.code_checksum())
-    return {"crtube": crtube.__version__, "fmu_checksum": fmu, "code_checksum": code}
+    return {"crtube": __version__, "fmu_checksum": fmu, "code_checksum": code}
 
 
 def _mismatch(address: str, found: dict, want: dict) -> str:

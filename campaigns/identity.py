@@ -16,9 +16,8 @@ from importlib import metadata
 from pathlib import Path
 
 from crtube.controller import plant, plugins
-
-import crtube
-from crtube.checksum import code_checksum
+from crtube.fmu import __version__
+from crtube.fmu.checksum import code_checksum
 
 __all__ = ["build", "code_checksum", "fmu_checksum", "git_state", "law_identity", "noise_seed", "run_id",
            "scenario_id", "scenario_key", "versions"]
@@ -71,7 +70,7 @@ def build(scenarios=()) -> dict:
     """What a run's numbers depend on besides its scenario, and where the code came from: with
     the plug-in laws that ``scenarios`` name, by name."""
     laws = {i["law"]: i for i in map(law_identity, scenarios) if i is not None}
-    return {"crtube_version": crtube.__version__, "fmu_checksum": fmu_checksum(), "code_checksum": code_checksum(),
+    return {"crtube_version": __version__, "fmu_checksum": fmu_checksum(), "code_checksum": code_checksum(),
             **git_state(), "plugin_laws": dict(sorted(laws.items()))}
 
 
@@ -80,10 +79,10 @@ def git_state() -> dict:
     """The git commit and dirty flag of the checkout crtube runs from (an editable install), or
     nulls for an installed package."""
     import subprocess
-    here = Path(crtube.__file__).resolve().parent
+    here = Path(__file__).resolve().parent
     try:
         # only a checkout that tracks this very file (not a venv that happens to sit in one)
-        subprocess.run(["git", "-C", str(here), "ls-files", "--error-unmatch", "__init__.py"], capture_output=True,
+        subprocess.run(["git", "-C", str(here), "ls-files", "--error-unmatch", Path(__file__).name], capture_output=True,
                        timeout=10, check=True)
         commit = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True, text=True,
                                 timeout=10, check=True).stdout.strip()
@@ -114,6 +113,6 @@ def versions() -> dict:
             return metadata.version(name)
         except metadata.PackageNotFoundError:
             return None
-    return {"crtube": crtube.__version__, "fmpy": v("fmpy"), "numpy": v("numpy"), "numba": v("numba"),
+    return {"crtube": __version__, "fmpy": v("fmpy"), "numpy": v("numpy"), "numba": v("numba"),
             "scipy": v("scipy"), "pandas": v("pandas"), "pyarrow": v("pyarrow"), "python": platform.python_version(),
             "platform": platform.platform()}

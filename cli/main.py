@@ -7,8 +7,6 @@ from __future__ import annotations
 
 import click
 
-from crtube import __version__
-
 from . import report_command  # noqa: F401 -- registers `campaign report`
 from .campaign_commands import campaign
 from .fmu_commands import fmu
@@ -17,7 +15,7 @@ from .simulate_command import simulate_cmd
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(__version__, prog_name="crtube")
+@click.version_option(package_name="crtube", prog_name="crtube")
 def cli() -> None:
     """Co-simulate a safe prescribed-time RL controller with a continuum-robot plant FMU."""
 

@@ -85,7 +85,7 @@ def _complete_python_description(fmu: Path) -> None:
     """What pythonfmu's modelDescription.xml lacks: units (those of the native FMU's variables of
     the same name), the initial unknowns, and a GUID that depends on crtube's code and the
     variable table rather than on the time of the export."""
-    from crtube.checksum import code_checksum
+    from crtube.fmu.checksum import code_checksum
     with zipfile.ZipFile(fmu) as zf:
         entries = {i: zf.read(i.filename) for i in zf.infolist()}
     info = next(i for i in entries if i.filename == "modelDescription.xml")

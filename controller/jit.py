@@ -19,9 +19,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from crtube.fmu.checksum import code_checksum
 from numba import config, njit
-
-from crtube.checksum import code_checksum
 
 
 def cache_root() -> Path:

@@ -4,11 +4,27 @@
 - :mod:`crtube.fmu.build` — generates the model description and compiles the FMU
 - :mod:`crtube.fmu.loader` — the installed FMU, its model description, fmpy instances
 - :mod:`crtube.fmu.open_loop` — a plain fmpy open-loop run (torques held constant)
+- :mod:`crtube.fmu.checksum` — every SHA-256 crtube takes, and the code checksum
+
+``crtube`` itself is a namespace over the four subpackages (fmu, controller, campaigns, cli),
+each mapped from a folder of the checkout; crtube's version, at the bottom of the stack, is here.
 """
+
+__version__ = "0.1.0"
 
 from .build import BuildError, build_fmu
 from .loader import FMUNotAvailable, fmu_path, instantiate, model_description, unzip_dir, value_references
 from .open_loop import simulate_open_loop
 
-__all__ = ["BuildError", "FMUNotAvailable", "build_fmu", "fmu_path", "instantiate", "model_description",
-           "simulate_open_loop", "unzip_dir", "value_references"]
+__all__ = [
+           "BuildError",
+           "FMUNotAvailable",
+           "__version__",
+           "build_fmu",
+           "fmu_path",
+           "instantiate",
+           "model_description",
+           "simulate_open_loop",
+           "unzip_dir",
+           "value_references",
+]

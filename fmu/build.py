@@ -128,9 +128,7 @@ def model_guid(checksum: str | None = None, spec: ModelSpec = PLANT) -> str:
 
 
 def _version() -> str:
-    init = HERE.parent / "__init__.py"  # installed: crtube/fmu/ sits in crtube/
-    if not init.is_file():
-        init = HERE.parent / "crtube" / "__init__.py"  # source tree: fmu/ beside crtube/
+    init = HERE / "__init__.py"  # read, not imported: setup.py runs this before crtube is installed
     found = re.search(r'^__version__ = "([^"]+)"', init.read_text(), re.MULTILINE)
     if found is None:
         raise BuildError(f"crtube: no __version__ in {init}")

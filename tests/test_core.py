@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
 import textwrap
 from pathlib import Path
 
+import crtube
 import numpy as np
 import pandas as pd
 import pytest
@@ -23,11 +25,10 @@ from crtube.controller.layouts import ModelParam, Param, record_columns
 from crtube.controller.simulate import run
 from crtube.controller.status import Status
 from crtube.fmu import variables
-
-import crtube
-from crtube.checksum import package_dirs
+from crtube.fmu.checksum import SUBPACKAGES, package_dirs
 
 METHODS = ("fast", "fmpy", "continuous")
+ROOT = Path(__file__).resolve().parents[1]
 
 
 # ---- layouts --------------------------------------------------------------------------------
@@ -126,11 +127,23 @@ def test_plant_bounds_come_from_the_fmus_table():
 # ---- packaging ------------------------------------------------------------------------------
 
 def test_crtube_and_its_subpackages_come_from_one_install():
-    here = Path(crtube.__file__).resolve().parent
     dirs = package_dirs()
-    assert dirs[0] == here
-    assert all(d.parent == here or d.parent == here.parent for d in dirs[1:]), dirs
+    assert len({d.parent for d in dirs}) == 1, dirs  # installed: inside crtube/; editable: the checkout's folders
+    assert getattr(crtube, "__file__", None) is None  # a namespace: no folder of a checkout can stand for it
     assert not hasattr(crtube, "setup")
+
+
+def test_from_the_repository_root_python_imports_the_installed_package():
+    """Python puts its working directory (python -c, python -m) first on sys.path: from the
+    repository root the package is still the installed one (in CI a non-editable install), and
+    python -m pytest collects there."""
+    code = "import json, crtube.campaigns, crtube.cli, crtube.fmu.checksum as c; print(json.dumps(list(map(str, c.package_dirs()))))"
+    found = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert json.loads(found.stdout) == [str(d) for d in package_dirs()]
+    collected = subprocess.run([sys.executable, "-m", "pytest", "--co", "-q", "-p", "no:cacheprovider",
+                                "tests/test_scenario.py"], check=False, cwd=ROOT, capture_output=True, text=True)
+    assert collected.returncode == 0, collected.stdout + collected.stderr
+    assert re.search(r"^\d+ tests collected", collected.stdout, re.MULTILINE), collected.stdout
 
 
 # ---- compiled once --------------------------------------------------------------------------
@@ -153,9 +166,7 @@ def _probe(cache: Path, what: str, pythonpath: Path | None = None) -> dict:
     env = {**os.environ, "CRTUBE_CACHE_DIR": str(cache)}
     if pythonpath:
         env["PYTHONPATH"] = str(pythonpath)
-    # run outside the checkout: Python puts its working directory first on sys.path
-    out = subprocess.run([sys.executable, "-c", _PROBE, what], env=env, capture_output=True, text=True, check=True,
-                         cwd=cache.parent)
+    out = subprocess.run([sys.executable, "-c", _PROBE, what], env=env, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -173,11 +184,8 @@ def test_an_edit_to_a_called_function_in_another_file_is_compiled_anew(tmp_path)
     law.control from its cache; the cache keyed by the code checksum does not."""
     site = tmp_path / "site"
     root = site / "crtube"
-    dirs = package_dirs()
-    shutil.copytree(dirs[0], root, ignore=shutil.ignore_patterns("__pycache__"))
-    for name, d in zip(("fmu", "controller", "campaigns", "cli"), dirs[1:], strict=True):
-        # installed, the subpackages are inside crtube/ already; editable, they come from the checkout
-        shutil.copytree(d, root / name, ignore=shutil.ignore_patterns("__pycache__", "build"), dirs_exist_ok=True)
+    for name, d in zip(SUBPACKAGES, package_dirs(), strict=True):
+        shutil.copytree(d, root / name.split(".")[1], ignore=shutil.ignore_patterns("__pycache__", "build"))
     cache = tmp_path / "cache"
     before = _probe(cache, "law", site)
     nominal = root / "controller" / "nominal.py"

@@ -245,7 +245,8 @@ def stub(tmp_path: Path, kind: str) -> Path:
     if kind == "missing":
         (pkg / "__init__.py").write_text('raise ImportError("No module named \'crtube\' (stub)")\n')
     else:
-        (pkg / "__init__.py").write_text('__version__ = "0.0.0+other"\n')
+        (pkg / "fmu").mkdir()
+        (pkg / "fmu" / "__init__.py").write_text('__version__ = "0.0.0+other"\n')
         (pkg / "campaigns" / "__init__.py").write_text("")
         (pkg / "campaigns" / "identity.py").write_text("def fmu_checksum():\n    return '0' * 64\n\n\n"
                                                        "def code_checksum():\n    return '1' * 64\n")

@@ -224,9 +224,8 @@ def test_the_example_package_in_a_campaign_beside_a_built_in_law(tmp_path):
     runs = {}
     for workers in (1, 2):
         out = tmp_path / f"out{workers}"
-        # cwd: python -m puts it first on sys.path, and a checkout's crtube/ folder would shadow the package
         done = subprocess.run([python, "-m", "crtube.cli", "campaign", "run", str(path), "--out", str(out),
-                               "--workers", str(workers)], check=False, capture_output=True, text=True, cwd=tmp_path)
+                               "--workers", str(workers)], check=False, capture_output=True, text=True)
         assert done.returncode == 0, done.stderr
         assert "slow Python path" in done.stderr  # said once, for pd_gravity_python
         runs[workers] = pd.read_parquet(out / "runs.parquet").set_index("zip")

@@ -7,7 +7,7 @@ import hashlib
 import importlib.util
 from pathlib import Path
 
-SUBPACKAGES = ("crtube", "crtube.fmu", "crtube.controller", "crtube.campaigns", "crtube.cli")
+SUBPACKAGES = ("crtube.fmu", "crtube.controller", "crtube.campaigns", "crtube.cli")
 SOURCE_SUFFIXES = (".py", ".c", ".h")
 
 
@@ -17,7 +17,7 @@ def package_dirs() -> list[Path]:
     for name in SUBPACKAGES:
         spec = importlib.util.find_spec(name)
         if spec is None or not spec.submodule_search_locations:
-            raise ImportError(f"crtube: {name} is not installed next to crtube; reinstall with pip install .")
+            raise ImportError(f"crtube: {name} is not installed; reinstall with pip install .")
         dirs.append(Path(next(iter(spec.submodule_search_locations))).resolve())
     return dirs
 
@@ -27,11 +27,8 @@ def code_checksum() -> str:
     """SHA-256 over crtube's installed Python and C sources, each named by its package
     (crtube.controller/law.py), so an editable install and a wheel of the same sources agree."""
     h = hashlib.sha256()
-    dirs = dict(zip(SUBPACKAGES, package_dirs(), strict=True))
-    for name, d in dirs.items():
-        nested = [o for o in dirs.values() if o != d and o.is_relative_to(d)]  # installed: inside crtube/
+    for name, d in zip(SUBPACKAGES, package_dirs(), strict=True):
         for p in sorted(d.rglob("*")):
-            if p.suffix in SOURCE_SUFFIXES and "__pycache__" not in p.parts and \
-                    not any(p.is_relative_to(o) for o in nested):
+            if p.suffix in SOURCE_SUFFIXES and "__pycache__" not in p.parts:
                 h.update(f"{name}/{p.relative_to(d).as_posix()}".encode() + b"\0" + p.read_bytes() + b"\0")
     return h.hexdigest()
