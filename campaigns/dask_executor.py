@@ -32,7 +32,6 @@ import collections
 import concurrent.futures
 import contextlib
 import functools
-import hashlib
 import logging
 import os
 import pickle
@@ -41,6 +40,7 @@ import time
 from pathlib import Path
 
 from crtube.controller.status import Status
+from crtube.fmu.checksum import file_sha256, sha256
 
 from . import task as T
 
@@ -160,11 +160,10 @@ def _remote():
         if found != expected:
             return {"worker": worker.address, "refused": found}
         if table is not None:  # the run reads its reference table here, at the path the coordinator read
-            import hashlib
+            from crtube.fmu.checksum import file_sha256  # the worker's crtube is the coordinator's build
             path, digest = table
             try:
-                with open(path, "rb") as f:
-                    same = hashlib.sha256(f.read()).hexdigest() == digest
+                same = file_sha256(path) == digest
             except OSError as exc:
                 return {"worker": worker.address, "table": f"cannot read the reference table {path} ({exc.strerror})"}
             if not same:
@@ -353,8 +352,7 @@ def _table(scenario) -> tuple[str, str] | None:
 
 @functools.lru_cache(maxsize=64)
 def _sha256(path: str) -> str:
-    with open(path, "rb") as f:
-        return hashlib.sha256(f.read()).hexdigest()
+    return file_sha256(path)
 
 
 def _deaths(exc: BaseException) -> int:
@@ -425,7 +423,7 @@ def _run(client, as_completed, tasks: list[T.Task], address: str, want: dict, pa
 
     def submit(t: T.Task, attempt: int):
         payload = pickle.dumps(t)  # the key names the run and what is asked of it (record, timeout)
-        key = f"crtube-{t.run_id}-{hashlib.sha256(payload).hexdigest()[:8]}" + (f"-{attempt}" if attempt else "")
+        key = f"crtube-{t.run_id}-{sha256(payload)[:8]}" + (f"-{attempt}" if attempt else "")
         return client.submit(remote, payload, want, TOPIC, t.run_id, _table(t.scenario), key=key, pure=False)
     try:
         client.subscribe_topic("all", watch.on_all)

@@ -9,7 +9,6 @@ resumes into runs of another build. The noise seed derives from the run id.
 from __future__ import annotations
 
 import functools
-import hashlib
 import json
 import platform
 from importlib import metadata
@@ -17,7 +16,7 @@ from pathlib import Path
 
 from crtube.controller import plant, plugins
 from crtube.fmu import __version__
-from crtube.fmu.checksum import code_checksum
+from crtube.fmu.checksum import code_checksum, file_sha256, sha256
 
 __all__ = ["build", "code_checksum", "fmu_checksum", "git_state", "law_identity", "noise_seed", "run_id",
            "scenario_id", "scenario_key", "versions"]
@@ -38,7 +37,7 @@ def scenario_key(scenario) -> dict:
         base = scenario.base_dir
         p = Path(ref["path"]) if base is None else Path(base) / ref["path"]
         ref["path"] = Path(ref["path"]).name
-        ref["sha256"] = hashlib.sha256(p.read_bytes()).hexdigest()
+        ref["sha256"] = file_sha256(p)
     d["reference"] = ref
     user = scenario.plant_fmu()  # a user's FMU or the rod plant: by content, not by path
     if user is not None:
@@ -57,7 +56,7 @@ def fmu_checksum() -> str:
 
 def scenario_id(scenario) -> str:
     """The scenario alone, whatever build runs it: what two builds' runs of one campaign share."""
-    return hashlib.sha256(_canonical(scenario_key(scenario)).encode()).hexdigest()[:20]
+    return sha256(_canonical(scenario_key(scenario)))[:20]
 
 
 def law_identity(scenario) -> dict | None:
@@ -99,7 +98,7 @@ def run_id(scenario) -> str:
     if law is not None:
         ident["law"] = law
     payload = _canonical(ident)
-    return hashlib.sha256(payload.encode()).hexdigest()[:20]
+    return sha256(payload)[:20]
 
 
 def noise_seed(rid: str) -> int:

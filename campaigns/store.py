@@ -23,7 +23,6 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import fcntl
-import hashlib
 import json
 import os
 import time
@@ -35,6 +34,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 from crtube.controller.metrics import METRICS
+from crtube.fmu.checksum import file_sha256, sha256
 
 # One sync of the whole file system per batch: one syncfs costs what two fsyncs do (a 3 MB
 # series and its entry, ~8 ms here), and a batch of four runs costs little more than one.
@@ -225,7 +225,7 @@ class Store:
         try:
             if f.stat().st_size != row["series_bytes"]:
                 return False
-            return hashlib.sha256(f.read_bytes()).hexdigest() == row["series_sha256"]
+            return file_sha256(f) == row["series_sha256"]
         except OSError:
             return False
 
@@ -237,7 +237,7 @@ class Store:
         d = self.series / f"run_id={run_id}"
         d.mkdir(exist_ok=True)
         _atomic_write(d / "part-0.parquet", data, sync=False)  # synced with its journal entry
-        return {"series_bytes": len(data), "series_sha256": hashlib.sha256(data).hexdigest()}
+        return {"series_bytes": len(data), "series_sha256": sha256(data)}
 
     def record(self, row: dict, series: dict | None) -> None:
         """Journal one finished run, whose time series (``series``: what ``write_series``

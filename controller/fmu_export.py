@@ -9,7 +9,6 @@ at run time): it runs the Python law itself, so a law modified in Python travels
 
 from __future__ import annotations
 
-import hashlib
 import json
 import tempfile
 import uuid
@@ -85,7 +84,7 @@ def _complete_python_description(fmu: Path) -> None:
     """What pythonfmu's modelDescription.xml lacks: units (those of the native FMU's variables of
     the same name), the initial unknowns, and a GUID that depends on crtube's code and the
     variable table rather than on the time of the export."""
-    from crtube.fmu.checksum import code_checksum
+    from crtube.fmu.checksum import code_checksum, sha256
     with zipfile.ZipFile(fmu) as zf:
         entries = {i: zf.read(i.filename) for i in zf.infolist()}
     info = next(i for i in entries if i.filename == "modelDescription.xml")
@@ -116,7 +115,7 @@ def _complete_python_description(fmu: Path) -> None:
             ET.SubElement(initial, "Unknown", {"index": str(index)})
     table = [(v.get("name"), v.get("causality"), v.get("variability"), child.tag, child.get("unit"))
              for v in variables for child in v]
-    digest = hashlib.sha256((code_checksum() + repr(table)).encode()).hexdigest()
+    digest = sha256(code_checksum() + repr(table))
     root.set("guid", "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "crtube:CrtubeController:python:" + digest)) + "}")
     root.attrib.pop("generationDateAndTime", None)
     ET.indent(root)

@@ -21,7 +21,6 @@ binary reads when it is instantiated. A table reference's spline travels in
 
 from __future__ import annotations
 
-import hashlib
 import math
 import os
 import struct
@@ -37,6 +36,7 @@ from typing import Any
 import numpy as np
 from crtube.fmu import build
 from crtube.fmu import variables as plant_variables
+from crtube.fmu.checksum import named_sha256, sha256
 
 from . import law, references
 from .jit import cache_root
@@ -346,13 +346,10 @@ def source_files() -> list[Path]:
 def source_checksum() -> str:
     """SHA-256 over what the binary is made of: the C sources, the generated headers (but the
     token) and the variable table with its units and bounds (start values are not in it)."""
-    h = hashlib.sha256()
-    for path in source_files():
-        h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
-    for name, text in ((LAYOUT_HEADER, layout_header()), (VARIABLES_HEADER, variables_header_body()),
-                       ("VARIABLES", repr(ORDERED))):
-        h.update(name.encode() + b"\0" + text.encode() + b"\0")
-    return h.hexdigest()
+    generated = ((LAYOUT_HEADER, layout_header()), (VARIABLES_HEADER, variables_header_body()),
+                 ("VARIABLES", repr(ORDERED)))
+    return named_sha256([*((path.name, path.read_bytes()) for path in source_files()),
+                         *((name, text.encode()) for name, text in generated)])
 
 
 def token(checksum: str | None = None) -> str:
@@ -369,7 +366,7 @@ def binary(fmi_version: int = 2, cc: list[str] | None = None) -> Path:
         raise ValueError(f"--fmi-version: {fmi_version!r} is not one of {', '.join(map(str, FMI_VERSIONS))}")
     cc = cc or build.find_compiler()
     tok = token()
-    key = hashlib.sha256(f"{tok}\0{fmi_version}\0{cc}\0{build.CFLAGS}".encode()).hexdigest()[:16]
+    key = sha256(f"{tok}\0{fmi_version}\0{cc}\0{build.CFLAGS}")[:16]
     suffix = build.binary_dir(fmi_version)[1]
     lib = cache_root() / "controller-fmu" / key / (MODEL_IDENTIFIER + suffix)
     if lib.is_file():

@@ -10,7 +10,6 @@ from __future__ import annotations
 import atexit
 import ctypes
 import functools
-import hashlib
 import threading
 import zipfile
 from dataclasses import dataclass
@@ -19,6 +18,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from crtube.fmu import loader
+from crtube.fmu.checksum import named_sha256
 from crtube.fmu.variables import FORCES, STATES
 
 from .jit import cache_root
@@ -104,11 +104,8 @@ def _address(cdll: ctypes.CDLL, name: str) -> int | None:
 
 def fmu_checksum(path: str | Path) -> str:
     """SHA-256 over an FMU's entries (binary, modelDescription, sources), not the zip's bytes."""
-    h = hashlib.sha256()
     with zipfile.ZipFile(path) as zf:
-        for name in sorted(zf.namelist()):
-            h.update(name.encode() + b"\0" + zf.read(name) + b"\0")
-    return h.hexdigest()
+        return named_sha256((name, zf.read(name)) for name in sorted(zf.namelist()))
 
 
 _LIBRARIES: dict[str, PlantLibrary] = {}

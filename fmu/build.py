@@ -11,7 +11,6 @@ fmpy package, and zips the result with its sources. Imported by ``setup.py`` at 
 
 from __future__ import annotations
 
-import hashlib
 import os
 import re
 import shlex
@@ -28,9 +27,11 @@ from pathlib import Path
 try:  # a package module at run time, a loose file when setup.py loads it before installation
     from . import rod_variables as R
     from . import variables as V
+    from .checksum import named_sha256
 except ImportError:
     import rod_variables as R  # type: ignore[no-redef]
     import variables as V  # type: ignore[no-redef]
+    from checksum import named_sha256  # type: ignore[no-redef]
 
 HERE = Path(__file__).resolve().parent
 C_DIR = HERE / "c"
@@ -114,11 +115,9 @@ class BuildError(RuntimeError):
 
 def source_checksum(spec: ModelSpec = PLANT) -> str:
     """SHA-256 over everything the FMU is generated from: C sources, the variable table, this file."""
-    h = hashlib.sha256()
-    for path in ([C_DIR / f for f in spec.c_common + tuple(C_GLUE.values()) + spec.c_headers]
-                 + [HERE / f for f in spec.tables] + [Path(__file__)]):
-        h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
-    return h.hexdigest()
+    return named_sha256((path.name, path.read_bytes())
+                        for path in ([C_DIR / f for f in spec.c_common + tuple(C_GLUE.values()) + spec.c_headers]
+                                     + [HERE / f for f in spec.tables] + [Path(__file__)]))
 
 
 def model_guid(checksum: str | None = None, spec: ModelSpec = PLANT) -> str:

@@ -1,14 +1,40 @@
-"""crtube's code checksum: what every run id, and the compiled-code cache, is keyed by."""
+"""crtube's SHA-256 digests: of bytes, of a file, of named parts, and of crtube's own code.
+
+Every checksum crtube records or keys a cache by is made here, so that two of them agree exactly
+when what they hash does. The standard library only: ``setup.py`` loads ``build.py``, which
+uses it, before crtube is installed.
+"""
 
 from __future__ import annotations
 
 import functools
 import hashlib
 import importlib.util
+from collections.abc import Iterable
 from pathlib import Path
 
 SUBPACKAGES = ("crtube.fmu", "crtube.controller", "crtube.campaigns", "crtube.cli")
 SOURCE_SUFFIXES = (".py", ".c", ".h")
+
+
+def sha256(data: bytes | str) -> str:
+    """The hex digest of ``data`` (a str is hashed as its UTF-8 bytes)."""
+    return hashlib.sha256(data.encode() if isinstance(data, str) else data).hexdigest()
+
+
+def file_sha256(path: str | Path) -> str:
+    """The hex digest of a file's bytes."""
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
+
+
+def named_sha256(parts: Iterable[tuple[str, bytes]]) -> str:
+    """The hex digest of (name, content) pairs, each as ``name NUL content NUL``: a file renamed or
+    moved between two parts changes it."""
+    h = hashlib.sha256()
+    for name, content in parts:
+        h.update(name.encode() + b"\0" + content + b"\0")
+    return h.hexdigest()
 
 
 def package_dirs() -> list[Path]:
@@ -26,9 +52,7 @@ def package_dirs() -> list[Path]:
 def code_checksum() -> str:
     """SHA-256 over crtube's installed Python and C sources, each named by its package
     (crtube.controller/law.py), so an editable install and a wheel of the same sources agree."""
-    h = hashlib.sha256()
-    for name, d in zip(SUBPACKAGES, package_dirs(), strict=True):
-        for p in sorted(d.rglob("*")):
-            if p.suffix in SOURCE_SUFFIXES and "__pycache__" not in p.parts:
-                h.update(f"{name}/{p.relative_to(d).as_posix()}".encode() + b"\0" + p.read_bytes() + b"\0")
-    return h.hexdigest()
+    return named_sha256((f"{name}/{p.relative_to(d).as_posix()}", p.read_bytes())
+                        for name, d in zip(SUBPACKAGES, package_dirs(), strict=True)
+                        for p in sorted(d.rglob("*"))
+                        if p.suffix in SOURCE_SUFFIXES and "__pycache__" not in p.parts)

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import atexit
 import functools
-import hashlib
 import os
 import shutil
 import sys
@@ -16,6 +15,7 @@ import zipfile
 from pathlib import Path
 
 from . import build
+from .checksum import sha256
 
 FMU_PATH = build.HERE / build.FMU_NAME
 
@@ -81,7 +81,7 @@ def fmi3_calls(folder: Path) -> Path:
     """The shared library of fmu/c/fmi3_calls.c (FMI 3.0 calls behind FMI 2.0-shaped ones), built
     once per version of its source into ``folder``/<checksum>/."""
     source = build.C_DIR / "fmi3_calls.c"
-    digest = hashlib.sha256(source.read_bytes() + " ".join(build.CFLAGS).encode()).hexdigest()[:16]
+    digest = sha256(source.read_bytes() + " ".join(build.CFLAGS).encode())[:16]
     name = "libcrtube_fmi3" + build.binary_dir(2)[1]
 
     def compiled(tmp: Path) -> Path:
