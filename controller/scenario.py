@@ -220,8 +220,6 @@ def defaults_for(section: str, law: str | None = None) -> dict[str, Any]:
 
 
 CONTROLLER_DEFAULTS: dict[str, Any] = defaults_for("controller")
-DISTURBANCE_DEFAULTS: dict[str, Any] = defaults_for("disturbances")
-SIM_DEFAULTS: dict[str, Any] = defaults_for("sim")
 
 
 def set_field(d: dict, path: str, value) -> None:

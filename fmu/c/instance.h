@@ -1,5 +1,5 @@
-/* What a model offers the FMI glue (fmi2_glue.c, fmi3_glue.c) beside its FmuModel; the plant
- * implements it in instance.c, the controller in controller/c/ctl_instance.c. The behaviour on
+/* What a model offers the FMI glue (fmi2_glue.c, fmi3_glue.c) beside its FmuModel; the plants
+ * implement it in plant_instance.c, the controller in controller/c/ctl_instance.c. The behaviour on
  * bad input that docs/fmu.md tabulates lives there, once for both FMI versions. A model without
  * Model Exchange (FmuModel.interfaces) still defines its functions: the call table of
  * fmu_core.c refuses them before they are reached.

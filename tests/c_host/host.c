@@ -1,5 +1,5 @@
 /* A small FMI co-simulation master in C: crtube's plant and controller FMUs in closed loop,
- * loaded with dlopen, no Python in the process (tests/test_controller_fmu.py compiles it with
+ * loaded with dlopen, no Python in the process (tests/test_controller_fmu_export.py compiles it with
  * the system C compiler against the FMI headers of the installed fmpy).
  *
  *   host FMI_VERSION PLANT_DIR PLANT_TOKEN CONTROLLER_DIR CONTROLLER_TOKEN loop H STEPS EVERY
