@@ -8,6 +8,14 @@ from pathlib import Path
 import click
 
 from .errors import reported_errors
+from .report_command import report_cmd
+from .scenario_args import TableChoice
+
+
+def _executors():
+    from crtube.campaigns.runner import EXECUTORS
+    return EXECUTORS
+
 
 
 @click.group()
@@ -15,13 +23,19 @@ def campaign() -> None:
     """Parameter campaigns: a TOML file of sweeps, run in parallel into a Parquet dataset."""
 
 
+SET_OPTION = click.option("--set", "settings", multiple=True, metavar="KEY=VALUE",
+                          help="Override a field of the campaign's [base], e.g. sim.duration=2 (as with simulate "
+                               "--set); repeatable.")
+
+
 @campaign.command("plan")
 @click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
-def plan_cmd(file: Path) -> None:
+@SET_OPTION
+def plan_cmd(file: Path, settings: tuple[str, ...]) -> None:
     """Print the number of runs and the table of expanded runs, without running anything."""
     from crtube.campaigns import load, plan
     with reported_errors():
-        c = load(file)
+        c = load(file, settings)
         table = plan(c)
         click.echo(f"{c.name}: {len(table)} runs over {len(c.axes)} axes ({', '.join(c.axes) or 'none'})")
         click.echo(table.to_string(index=False))
@@ -54,12 +68,12 @@ def _sigterm_as_interrupt(signum, frame):
 @click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True, help="Output folder.")
 @click.option("--workers", type=int, help="Worker processes (default: all cores).")
-@click.option("--executor", "executor_name", type=click.Choice(["local", "dask"]), default="local", show_default=True)
+@click.option("--executor", "executor_name", type=TableChoice(_executors), default="local", show_default=True,
+              help="Where the runs run: local worker processes, or a Dask cluster (docs/dask.md).")
 @click.option("--scheduler", help="Dask scheduler address tcp://HOST:PORT (default: start a LocalCluster).")
 @click.option("--retry-failed", is_flag=True, help="Run again the runs recorded as failed, diverged or timed out.")
 @click.option("--new-build", is_flag=True, help="Add this build's runs beside those of another build in OUT.")
-@click.option("--set", "settings", multiple=True, metavar="KEY=VALUE",
-              help="Override a field of the campaign's [base], e.g. sim.duration=2 (as with simulate --set).")
+@SET_OPTION
 @click.option("--strict", is_flag=True, help="Exit 1 on tube violations too.")
 def run_cmd(file, out, workers, executor_name, scheduler, retry_failed, new_build, settings, strict):
     """Run, resume or extend a campaign. Exit 0 all runs completed, 1 some failed, diverged or timed out,
@@ -100,3 +114,6 @@ def status_cmd(out):
         if s["orphaned"]:
             click.echo(f"{len(s['orphaned'])} time series of runs no longer in the campaign (orphaned): "
                        + " ".join(s["orphaned"][:10]) + (" ..." if len(s["orphaned"]) > 10 else ""))
+
+
+campaign.add_command(report_cmd)

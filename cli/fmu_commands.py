@@ -5,10 +5,23 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
-from crtube.fmu import rod_variables
 
-from . import scenario_args
 from .errors import reported_errors
+from .scenario_args import TableChoice, resolve, scenario_source
+
+
+def _fmi_versions():
+    from crtube.fmu.build import FMI_VERSIONS
+    return FMI_VERSIONS
+
+
+def _plant_models():
+    from crtube.controller.scenario import BY_SECTION
+    return BY_SECTION["plant"]["model"].choices
+
+
+FMI_VERSION = click.option("--fmi-version", type=TableChoice(_fmi_versions), default="2", show_default=True,
+                           help="FMI 2.0 or FMI 3.0.")
 
 
 @click.group()
@@ -19,15 +32,14 @@ def fmu() -> None:
 @fmu.command("build")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
               help="Folder to write the FMU into (ContinuumRobot.fmu, or ContinuumRobot_rodN.fmu).")
-@click.option("--fmi-version", type=click.Choice(["2", "3"]), default="2", show_default=True,
-              help="FMI 2.0 or FMI 3.0 (both: ModelExchange and CoSimulation).")
-@click.option("--model", type=click.Choice(["cc", "rod"]), default="cc", show_default=True,
-              help="cc: the two-DoF constant-curvature plant; rod: the backbone as a discretised rod.")
+@FMI_VERSION
+@click.option("--model", type=TableChoice(_plant_models), default="cc", show_default=True,
+              help="cc: the two-DoF constant-curvature plant; rod: the backbone as a discretised rod (as plant.model).")
 @click.option("--segments", type=int, default=None,
-              help=f"rod: rigid segments N per section (default {rod_variables.DEFAULT_SEGMENTS}); one FMU per N.")
+              help="rod: rigid segments N per section (default: plant.segments's, docs/rod-plant.md); one FMU per N.")
 def build_cmd(out_dir: Path, fmi_version: str, model: str, segments: int | None) -> None:
-    """Compile a plant FMU from crtube's C sources for use in other FMI tools."""
-    from crtube.fmu import build
+    """Compile a plant FMU (ModelExchange and CoSimulation) from crtube's C sources for use in other FMI tools."""
+    from crtube.fmu import build, rod_variables
     with reported_errors():
         if model == "cc" and segments is not None:
             raise ValueError("--segments: only for --model rod (the cc plant has no segments)")
@@ -94,16 +106,7 @@ def check_cmd(path: Path, mapping: tuple[str, ...]) -> None:
             raise ValueError(f"{path.name} cannot serve as a plant (see above)")
 
 
-def _scenario(case, law_name, settings):
-    from crtube.controller import paper_case
-    return scenario_args.apply(paper_case(int(case[-1])), law_name, settings)
-
-
-def scenario_options(f):
-    """--case (default paper1), --controller and --set."""
-    return click.option("--case", type=click.Choice(["paper1", "paper2", "paper3"]), default="paper1",
-                        show_default=True, help="Scenario whose controller, tube and reference the FMU starts from."
-                        )(scenario_args.overrides(f))
+DEFAULT_CASE = "paper1"  # what the FMUs start from when neither a FILE nor --case is given
 
 
 def fmu_options(f):
@@ -111,31 +114,32 @@ def fmu_options(f):
     f = click.option("--python", "python", is_flag=True,
                      help="The pythonfmu FMU (FMI 2.0) that runs crtube's Python law: for a law modified in Python. "
                           "Needs crtube[pythonfmu] here and a Python with crtube wherever it runs.")(f)
-    return click.option("--fmi-version", type=click.Choice(["2", "3"]), default="2", show_default=True,
-                        help="FMI 2.0 or FMI 3.0 co-simulation.")(f)
+    return FMI_VERSION(f)
 
 
 @fmu.command("export-controller")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
               help="Folder to write CrtubeController.fmu into.")
 @fmu_options
-@scenario_options
-def export_controller_cmd(out_dir, fmi_version, python, case, law_name, settings):
-    """Write the controller (its laws in C) as a co-simulation FMU for other FMI tools."""
+@scenario_source(DEFAULT_CASE)
+def export_controller_cmd(out_dir, fmi_version, python, scenario_file, case, law_name, settings):
+    """Write the controller of a scenario FILE or --case (its laws in C, its controller, tube and reference
+    as start values) as a co-simulation FMU for other FMI tools."""
     from crtube.controller.fmu_export import export_controller
     with reported_errors():
-        click.echo(export_controller(out_dir, _scenario(case, law_name, settings), fmi_version=int(fmi_version),
-                                     python=python))
+        sc = resolve(scenario_file, case, law_name, settings, DEFAULT_CASE)
+        click.echo(export_controller(out_dir, sc, fmi_version=int(fmi_version), python=python))
 
 
 @fmu.command("export-system")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
               help="Folder to write ContinuumRobotLoop.ssp into.")
 @fmu_options
-@scenario_options
-def export_system_cmd(out_dir, fmi_version, python, case, law_name, settings):
-    """Write the closed loop (plant FMU + controller FMU + connections) as an SSP 1.0 file."""
+@scenario_source(DEFAULT_CASE)
+def export_system_cmd(out_dir, fmi_version, python, scenario_file, case, law_name, settings):
+    """Write the closed loop of a scenario FILE or --case (plant FMU + controller FMU + connections) as
+    an SSP 1.0 file."""
     from crtube.controller.fmu_export import export_system
     with reported_errors():
-        click.echo(export_system(out_dir, _scenario(case, law_name, settings), fmi_version=int(fmi_version),
-                                 python=python))
+        sc = resolve(scenario_file, case, law_name, settings, DEFAULT_CASE)
+        click.echo(export_system(out_dir, sc, fmi_version=int(fmi_version), python=python))

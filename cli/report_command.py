@@ -6,11 +6,10 @@ from pathlib import Path
 
 import click
 
-from .campaign_commands import campaign
 from .errors import reported_errors
 
 
-@campaign.command("report")
+@click.command("report")
 @click.argument("out", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--metric", "metrics", multiple=True,
               help="Metric (a column of runs.parquet) to summarise and draw (repeatable; default: a standard set).")

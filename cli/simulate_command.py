@@ -9,8 +9,8 @@ from pathlib import Path
 
 import click
 
-from . import scenario_args
 from .errors import reported_errors, writable_file
+from .scenario_args import TableChoice, resolve, scenario_source
 
 
 def _json_safe(m: dict) -> dict:
@@ -18,27 +18,29 @@ def _json_safe(m: dict) -> dict:
                 (v.item() if hasattr(v, "item") else v)) for k, v in m.items()}
 
 
+def _methods():
+    from crtube.controller.scenario import METHODS
+    return METHODS
+
+
 @click.command("simulate")
-@click.argument("scenario_file", required=False, type=click.Path(dir_okay=False, path_type=Path))
-@click.option("--case", type=click.Choice(["paper1", "paper2", "paper3"]), help="One of the paper's cases.")
-@scenario_args.overrides
+@scenario_source()
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), help="Write the time series (Parquet).")
 @click.option("--metrics", "metrics_out", help="Write the metrics as JSON to this file, or - for stdout.")
 @click.option("--plot", type=click.Path(dir_okay=False, path_type=Path), help="Write the paper-style figure (PNG).")
-@click.option("--method", type=click.Choice(["fast", "fmpy", "continuous"]),
-              help="fast (default): compiled sampled loop; fmpy: the same through fmpy's API; continuous: one ODE.")
+@click.option("--method", type=TableChoice(_methods),
+              help="Default: the scenario's sim.method (fast: the compiled sampled loop; fmpy: the same through "
+                   "fmpy's API; continuous: one ODE).")
 @click.option("--strict", is_flag=True, help="Exit 1 on a tube violation too.")
 def simulate_cmd(scenario_file, case, law_name, settings, out, metrics_out, plot, method, strict):
-    """Run one closed loop. Exit 0 completed (a tube violation is a result), 1 diverged or failed, 2 bad input."""
-    from crtube.controller import Scenario, paper_case, simulate
+    """Run one closed loop (crtube.controller.simulate) of a scenario FILE or --case. Exit 0 completed
+    (a tube violation is a result), 1 diverged or failed, 2 bad input."""
+    from crtube.controller import simulate
     with reported_errors():
-        if bool(scenario_file) == bool(case):
-            raise ValueError("give either a scenario file or --case")
-        sc = Scenario.load(scenario_file) if scenario_file else paper_case(int(case[-1]))
         for option, target in (("--out", out), ("--plot", plot),
                                ("--metrics", None if metrics_out in (None, "-") else Path(metrics_out))):
             writable_file(option, target)  # before the run, not after it
-        sc = scenario_args.apply(sc, law_name, settings)
+        sc = resolve(scenario_file, case, law_name, settings)
         for line in sc.warnings():
             click.echo(f"crtube: warning: {line}", err=True)
         result = simulate(sc, method=method)

@@ -19,6 +19,7 @@ import functools
 import math
 import re
 import tomllib
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -282,9 +283,10 @@ class Scenario:
     base_dir: str | None = None  # where a table reference's relative path starts; not part of the run
 
     @classmethod
-    def load(cls, path: str | Path) -> Scenario:
+    def load(cls, path: str | Path, overrides: Iterable[str] = ()) -> Scenario:
         """A scenario file (TOML, the tables of ``from_dict``), named after the file; a table
-        reference's path is relative to the file."""
+        reference's path is relative to the file. ``overrides`` (``section.key=value``) are set in
+        the file's tables before anything is checked, as a campaign's ``--set`` in its [base]."""
         path = Path(path)
         if not path.is_file():
             raise ValueError(f"scenario file: {path} does not exist")
@@ -292,6 +294,8 @@ class Scenario:
             data = tomllib.loads(path.read_text())
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             raise ValueError(f"{path}: not valid TOML ({exc})") from None
+        for item in overrides:
+            set_field(data, *parse_setting(item))
         return cls.from_dict(data, path.stem, base_dir=path.resolve().parent)
 
     @classmethod
@@ -590,6 +594,9 @@ class Scenario:
             q0 = c["q0"] if isinstance(c["q0"], list) else [c["q0"]] * 2
         values.update(q0_1=q0[0], q0_2=q0[1], sign_1=sign[0], sign_2=sign[1])
         return np.array([float(values[p.name]) for p in Param])
+
+
+PAPER_CASES = (1, 2, 3)
 
 
 def paper_case(case: int) -> Scenario:

@@ -572,6 +572,28 @@ def test_cli_export_controller(tmp_path):
     assert bad.exit_code == 2 and bad.output.strip().count("\n") == 0 and "FMI 2.0 only" in bad.output
 
 
+def test_cli_exports_take_a_scenario_file_as_simulate_does(tmp_path):
+    """FILE, then --controller and --set, for the controller FMU and the SSP alike."""
+    from click.testing import CliRunner
+    from crtube.cli.main import cli
+    runner = CliRunner()
+    f = tmp_path / "slow.toml"
+    f.write_text("[controller]\nTp = 0.4\nTc = 0.6\n")
+    r = runner.invoke(cli, ["fmu", "export-controller", str(f), "--out", str(tmp_path / "n"), "--set", "controller.Tc=0.8"])
+    assert r.exit_code == 0, r.output
+    starts = {v.name: v.start for v in read_model_description(r.output.strip()).modelVariables}
+    assert (starts["Tp"], starts["Tc"]) == ("0.4", "0.8")
+    r = runner.invoke(cli, ["fmu", "export-system", str(f), "--out", str(tmp_path / "s"), "--controller", "robust"])
+    assert r.exit_code == 0, r.output
+    with zipfile.ZipFile(r.output.strip()) as ssp:
+        ctl = tmp_path / "ctl.fmu"
+        ctl.write_bytes(ssp.read(next(n for n in ssp.namelist() if n.startswith("resources/Crtube"))))
+    starts = {v.name: v.start for v in read_model_description(str(ctl)).modelVariables}
+    assert starts["Tp"] == "0.4"
+    both = runner.invoke(cli, ["fmu", "export-system", str(f), "--case", "paper1", "--out", str(tmp_path / "b")])
+    assert both.exit_code == 2 and both.output.strip() == "crtube: error: give either a scenario file or --case, not both"
+
+
 def test_fmpy_rebuilds_a_working_binary_from_the_shipped_sources(fmus, tmp_path, monkeypatch):
     from fmpy.build import build_platform_binary
     monkeypatch.setenv("PATH", str(Path(sys.executable).parent) + ":" + __import__("os").environ["PATH"])

@@ -18,13 +18,14 @@ import pandas as pd
 import pytest
 from click.testing import CliRunner
 from crtube.campaigns import parse
+from crtube.campaigns.runner import EXECUTORS
 from crtube.cli.main import cli
 from crtube.controller import Result, Scenario, law, paper_case, scenario
 from crtube.controller.engine import Prepared
 from crtube.controller.layouts import ModelParam, Param, record_columns
 from crtube.controller.simulate import run
 from crtube.controller.status import Status
-from crtube.fmu import variables
+from crtube.fmu import build, variables
 from crtube.fmu.checksum import SUBPACKAGES, package_dirs
 
 METHODS = ("fast", "fmpy", "continuous")
@@ -85,6 +86,37 @@ def test_the_cli_exit_code_follows_the_status(tmp_path):
                                    "disturbances.steps=[[1, 0.1, 1e4]]", "--set", "disturbances.u_max=1.0"])
     assert ok.exit_code == 0 and "crtube: ok:" in ok.output
     assert bad.exit_code == 1 and "crtube: diverged:" in bad.output
+
+
+def _command(*path: str):
+    command = cli
+    for part in path:
+        command = command.commands[part]
+    return command
+
+
+def _param(path: tuple[str, ...], name: str):
+    return next(p for p in _command(*path).params if p.name == name)
+
+
+def test_the_cli_mirrors_the_api_its_scenario_source_and_its_tables():
+    for path in (("simulate",), ("scenario", "show"), ("fmu", "export-controller"), ("fmu", "export-system")):
+        assert {p.name for p in _command(*path).params} >= {"scenario_file", "case", "law_name", "settings"}, path
+    assert tuple(_param(("simulate",), "method").type.choices) == scenario.METHODS
+    assert tuple(_param(("simulate",), "case").type.choices) == tuple(f"paper{n}" for n in scenario.PAPER_CASES)
+    assert tuple(_param(("campaign", "run"), "executor_name").type.choices) == EXECUTORS
+    assert tuple(_param(("fmu", "build"), "fmi_version").type.choices) == tuple(map(str, build.FMI_VERSIONS))
+    assert tuple(_param(("fmu", "build"), "model").type.choices) == scenario.BY_SECTION["plant"]["model"].choices
+    assert _command("campaign", "report").name == "report"
+
+
+@pytest.mark.parametrize("args, field", [(["simulate", "--case", "paper4"], "'--case'"),
+                                         (["campaign", "run", "c.toml", "--out", "o", "--executor", "k8s"], "'--executor'"),
+                                         (["simulate", "--bogus"], "'--bogus'"), (["nope"], "'nope'")])
+def test_what_click_refuses_is_one_line_naming_the_field_and_exit_2(args, field):
+    res = CliRunner().invoke(cli, args)
+    assert res.exit_code == 2 and res.output.startswith("crtube: error: ") and res.output.count("\n") == 1, res.output
+    assert field in res.output
 
 
 # ---- one scenario loader, one dotted-path setter --------------------------------------------

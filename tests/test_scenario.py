@@ -291,6 +291,23 @@ def test_show_of_a_table_reference_writes_a_path_that_works_anywhere(tmp_path):
                           references.build(original.reference, original.base_dir).coeffs)
 
 
+def test_a_scenario_files_overrides_apply_before_it_is_checked(tmp_path):
+    """--controller and --set change a FILE's tables before anything is checked, as a campaign's --set
+    its [base]: a file the proposed law refuses at h = 1 ms is taken once the law or h is changed."""
+    f = tmp_path / "resp_1khz.toml"
+    f.write_text('[controller]\nlaw = "proposed"\n\n[sim]\nh = 1e-3\n')
+    bad = CliRunner().invoke(cli, ["scenario", "show", str(f)])
+    assert bad.exit_code == 2 and bad.output.startswith("crtube: error: sim.h: ") and bad.output.count("\n") == 1
+    for args, setting, law, h in ((["--controller", "robust"], 'controller.law="robust"', "robust", 1e-3),
+                                  (["--set", 'controller.law="robust"'], 'controller.law="robust"', "robust", 1e-3),
+                                  (["--set", "sim.h=1e-4"], "sim.h=1e-4", "proposed", 1e-4)):
+        shown = Scenario.load(_shown(tmp_path, [str(f), *args]))
+        assert (shown.controller["law"], shown.sim["h"]) == (law, h), args
+        assert shown == Scenario.load(f, [setting])  # the API's own rule
+    with pytest.raises(ValueError, match=r"^sim\.h: "):
+        Scenario.load(f)
+
+
 def test_show_refuses_bad_input_in_one_line():
     res = CliRunner().invoke(cli, ["scenario", "show", "--case", "paper1", "--set", "sim.seed=-1"])
     assert res.exit_code == 2 and res.output.strip() == "crtube: error: sim.seed: -1 must be >= 0"
