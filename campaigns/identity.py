@@ -10,16 +10,14 @@ resumes into runs of another build. The noise seed derives from the run id.
 from __future__ import annotations
 
 import functools
-import hashlib
 import json
 import platform
 from importlib import metadata
 from pathlib import Path
 
 from crtube.controller import fmu_session, plugins
-
-import crtube
-from crtube.checksum import code_checksum
+from crtube.fmu import __version__
+from crtube.fmu.checksum import code_checksum, file_sha256, sha256
 
 __all__ = ["build", "code_checksum", "fmu_checksum", "git_state", "law_identity", "noise_seed", "run_id",
            "scenario_id", "scenario_key", "versions"]
@@ -40,7 +38,7 @@ def scenario_key(scenario) -> dict:
         base = scenario.base_dir
         p = Path(ref["path"]) if base is None else Path(base) / ref["path"]
         ref["path"] = Path(ref["path"]).name
-        ref["sha256"] = hashlib.sha256(p.read_bytes()).hexdigest()
+        ref["sha256"] = file_sha256(p)
     d["reference"] = ref
     if d["plant"].get("fmu"):  # a user's FMU by content, not by path (the rod plant is crtube's code)
         user = scenario.plant_fmu()
@@ -60,7 +58,7 @@ def fmu_checksum() -> str:
 
 def scenario_id(scenario) -> str:
     """The scenario alone, whatever build runs it: what two builds' runs of one campaign share."""
-    return hashlib.sha256(_canonical(scenario_key(scenario)).encode()).hexdigest()[:20]
+    return sha256(_canonical(scenario_key(scenario)))[:20]
 
 
 def law_identity(scenario) -> dict | None:
@@ -73,7 +71,7 @@ def build(scenarios=()) -> dict:
     """What a run's numbers depend on besides its scenario, and where the code came from: with
     the plug-in laws that ``scenarios`` name, by name."""
     laws = {i["law"]: i for i in map(law_identity, scenarios) if i is not None}
-    return {"crtube_version": crtube.__version__, "fmu_checksum": fmu_checksum(), "code_checksum": code_checksum(),
+    return {"crtube_version": __version__, "fmu_checksum": fmu_checksum(), "code_checksum": code_checksum(),
             **git_state(), "plugin_laws": dict(sorted(laws.items()))}
 
 
@@ -82,10 +80,10 @@ def git_state() -> dict:
     """The git commit and dirty flag of the checkout crtube runs from (an editable install), or
     nulls for an installed package."""
     import subprocess
-    here = Path(crtube.__file__).resolve().parent
+    here = Path(__file__).resolve().parent
     try:
         # only a checkout that tracks this very file (not a venv that happens to sit in one)
-        subprocess.run(["git", "-C", str(here), "ls-files", "--error-unmatch", "__init__.py"], capture_output=True,
+        subprocess.run(["git", "-C", str(here), "ls-files", "--error-unmatch", Path(__file__).name], capture_output=True,
                        timeout=10, check=True)
         commit = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True, text=True,
                                 timeout=10, check=True).stdout.strip()
@@ -102,7 +100,7 @@ def run_id(scenario) -> str:
     if law is not None:
         ident["law"] = law
     payload = _canonical(ident)
-    return hashlib.sha256(payload.encode()).hexdigest()[:20]
+    return sha256(payload)[:20]
 
 
 def noise_seed(rid: str) -> int:
@@ -116,6 +114,6 @@ def versions() -> dict:
             return metadata.version(name)
         except metadata.PackageNotFoundError:
             return None
-    return {"crtube": crtube.__version__, "fmpy": v("fmpy"), "numpy": v("numpy"), "numba": v("numba"),
+    return {"crtube": __version__, "fmpy": v("fmpy"), "numpy": v("numpy"), "numba": v("numba"),
             "scipy": v("scipy"), "pandas": v("pandas"), "pyarrow": v("pyarrow"), "python": platform.python_version(),
             "platform": platform.platform()}

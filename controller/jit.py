@@ -20,10 +20,9 @@ import os
 import types
 from pathlib import Path
 
+from crtube.fmu.checksum import code_checksum
 from numba import config, njit
 from numba.core.dispatcher import Dispatcher
-
-from crtube.checksum import code_checksum
 
 
 def cache_root() -> Path:

@@ -7,11 +7,27 @@
 - :mod:`crtube.fmu.fmu_file` — reading any FMU file: identity, checksum, model description
 - :mod:`crtube.fmu.plant_map`, :mod:`crtube.fmu.controller_map` — crtube's signals on a plant's or a
   controller FMU's variables
+- :mod:`crtube.fmu.checksum` — every SHA-256 crtube takes, and the code checksum
+
+``crtube`` itself is a namespace over the four subpackages (fmu, controller, campaigns, cli),
+each mapped from a folder of the checkout; crtube's version, at the bottom of the stack, is here.
 """
+
+__version__ = "0.1.0"
 
 from .build import BuildError, build_fmu
 from .loader import FMUNotAvailable, fmu_path, instantiate, model_description, unzip_dir, value_references
 from .open_loop import simulate_open_loop
 
-__all__ = ["BuildError", "FMUNotAvailable", "build_fmu", "fmu_path", "instantiate", "model_description",
-           "simulate_open_loop", "unzip_dir", "value_references"]
+__all__ = [
+           "BuildError",
+           "FMUNotAvailable",
+           "__version__",
+           "build_fmu",
+           "fmu_path",
+           "instantiate",
+           "model_description",
+           "simulate_open_loop",
+           "unzip_dir",
+           "value_references",
+]

@@ -11,7 +11,6 @@ fmpy package, and zips the result with its sources. Imported by ``setup.py`` at 
 
 from __future__ import annotations
 
-import hashlib
 import os
 import re
 import shlex
@@ -29,10 +28,12 @@ try:  # a package module at run time, a loose file when setup.py loads it before
     from . import rod_variables as R
     from . import variables as V
     from .atomic_write import replacing
+    from .checksum import named_sha256
 except ImportError:
     import rod_variables as R  # type: ignore[no-redef]
     import variables as V  # type: ignore[no-redef]
     from atomic_write import replacing  # type: ignore[no-redef]
+    from checksum import named_sha256  # type: ignore[no-redef]
 
 HERE = Path(__file__).resolve().parent
 C_DIR = HERE / "c"
@@ -117,11 +118,9 @@ class BuildError(RuntimeError):
 
 def source_checksum(spec: ModelSpec = PLANT) -> str:
     """SHA-256 over everything the FMU is generated from: C sources, the variable table, this file."""
-    h = hashlib.sha256()
-    for path in ([C_DIR / f for f in spec.c_common + tuple(C_GLUE.values()) + spec.c_headers]
-                 + [HERE / f for f in spec.tables] + [Path(__file__)]):
-        h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
-    return h.hexdigest()
+    return named_sha256((path.name, path.read_bytes())
+                        for path in ([C_DIR / f for f in spec.c_common + tuple(C_GLUE.values()) + spec.c_headers]
+                                     + [HERE / f for f in spec.tables] + [Path(__file__)]))
 
 
 def model_guid(checksum: str | None = None, spec: ModelSpec = PLANT) -> str:
@@ -131,9 +130,7 @@ def model_guid(checksum: str | None = None, spec: ModelSpec = PLANT) -> str:
 
 
 def _version() -> str:
-    init = HERE.parent / "__init__.py"  # installed: crtube/fmu/ sits in crtube/
-    if not init.is_file():
-        init = HERE.parent / "crtube" / "__init__.py"  # source tree: fmu/ beside crtube/
+    init = HERE / "__init__.py"  # read, not imported: setup.py runs this before crtube is installed
     found = re.search(r'^__version__ = "([^"]+)"', init.read_text(), re.MULTILINE)
     if found is None:
         raise BuildError(f"crtube: no __version__ in {init}")

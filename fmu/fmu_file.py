@@ -8,13 +8,14 @@ Nothing here loads a binary or instantiates: that is the session's (controller/f
 from __future__ import annotations
 
 import functools
-import hashlib
 import math
 import os
 import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+
+from .checksum import named_sha256
 
 REAL_TYPES = ("Real", "Float64")               # FMI 2.0, FMI 3.0
 PARAMETER_TYPES = {"Real": float, "Float64": float, "Integer": int, "Int32": int, "Boolean": bool}
@@ -35,11 +36,8 @@ class FMUFile:
 
 def fmu_checksum(path: str | Path) -> str:
     """SHA-256 over an FMU's entries (binary, modelDescription, sources), not the zip's bytes."""
-    h = hashlib.sha256()
     with zipfile.ZipFile(path) as zf:
-        for name in sorted(zf.namelist()):
-            h.update(name.encode() + b"\0" + zf.read(name) + b"\0")
-    return h.hexdigest()
+        return named_sha256((name, zf.read(name)) for name in sorted(zf.namelist()))
 
 
 def resolve_path(path: str, base_dir: str | None) -> Path:
