@@ -25,7 +25,8 @@ def digest(result) -> str:
     for name in df.columns:
         h.update(name.encode() + b"\0" + np.ascontiguousarray(df[name].to_numpy(dtype=np.float64)).tobytes())
     h.update(result.status.encode())
-    h.update(repr(sorted(result.metrics().items())).encode())
+    # wall_time is the one metric that measures the machine, not the run
+    h.update(repr(sorted((k, v) for k, v in result.metrics().items() if k != "wall_time")).encode())
     return h.hexdigest()[:16]
 
 
