@@ -6,11 +6,13 @@ carries its C sources with a buildDescription.xml so other platforms can compile
 is the plant's own C physics (fmu/c/robot.c) with the controller's model parameters. The
 instance behind the FMI glue is controller/c/ctl_instance.c, on the plant's instance core.
 
-Generated here at build time, like the plant's variable table generates its header:
+Generated at build time:
 - ``crtube_law_layout.h`` from controller/layouts.py (the parameter vector, the monitor, the
   memory, the law and boundary codes) and the reference kinds of controller/references.py: the
   C law and the Python law index the same vectors through the same names;
-- ``crtube_controller_variables.h`` and ``modelDescription.xml`` from ``VARIABLES`` below.
+- ``crtube_controller_variables.h`` and ``modelDescription.xml`` from ``VARIABLES`` below, by
+  the one generator (crtube.fmu.generator) that writes the plant's; the law's parameters in it
+  are the scenario's ``controller.*`` fields (name, unit, default, bounds) from its field table.
 
 The binary depends on the sources and the variable table only, so one binary (and one
 instantiation token) serves every parameter set: an export puts the scenario's values into
@@ -21,27 +23,28 @@ binary reads when it is instantiated. A table reference's spline travels in
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import struct
 import sys
 import tempfile
-import uuid
-import xml.etree.ElementTree as ET
 from collections.abc import Iterable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from crtube.fmu import build
+from crtube.fmu import generator as G
 from crtube.fmu import variables as plant_variables
 from crtube.fmu.atomic_write import replacing
-from crtube.fmu.checksum import named_sha256, sha256
+from crtube.fmu.checksum import sha256
+from crtube.fmu.generator import BOOLEAN, INDEPENDENT, INPUT, INTEGER, OUTPUT, PARAMETER, Variable
 
 from . import law, references
+from .fields import NUMBER, WHOLE, Field
 from .jit import cache_root
 from .layouts import Boundary, Law, Memory, ModelParam, Monitor, Param
-from .scenario import Scenario
+from .scenario import FIELDS, Scenario
 
 MODEL_IDENTIFIER = "CrtubeController"
 FMU_NAME = MODEL_IDENTIFIER + ".fmu"
@@ -70,53 +73,49 @@ def _source_path(name: str) -> Path:
 
 # ---- the variable table ------------------------------------------------------------------------
 
-INDEPENDENT, INPUT, OUTPUT, PARAMETER = "independent", "input", "output", "parameter"
-REAL, INTEGER, BOOLEAN = "Real", "Integer", "Boolean"
 UNITS = {**plant_variables.UNITS, "1": {}, "1/s": {"s": -1}, "1/s2": {"s": -2}}
-
-
-@dataclass(frozen=True)
-class Variable:
-    name: str
-    kind: str
-    type: str
-    unit: str | None  # None only for Integers and Booleans, which FMI gives no unit
-    description: str
-    min: float | None = None
-    max: float | None = None
-    min_exclusive: bool = False
-    max_exclusive: bool = False
-
-    def _plant_style(self) -> plant_variables.Variable:
-        return plant_variables.Variable(self.name, self.kind, self.unit, self.description,
-                                        integer=self.type == INTEGER, min=self.min, max=self.max,
-                                        min_exclusive=self.min_exclusive, max_exclusive=self.max_exclusive)
-
-    @property
-    def bounds_problem(self) -> str:
-        return self._plant_style().bounds_problem
-
-    @property
-    def bounded(self) -> bool:
-        return self.min is not None or self.max is not None
 
 
 def _codes(enum) -> str:
     return ", ".join(f"{m.value} {m.name}" for m in enum)
 
 
+def _bounds(f: Field, whole: bool = False) -> dict[str, Any]:
+    """A field's bounds as a variable's; a whole number's exclusive bound becomes the inclusive
+    one beside it, as FMI declares integers' bounds."""
+    lo, lo_ex = (f.ge, False) if f.ge is not None else (f.gt, f.gt is not None)
+    hi, hi_ex = (f.le, False) if f.le is not None else (f.lt, f.lt is not None)
+    if whole and lo_ex and lo is not None:
+        lo, lo_ex = math.floor(lo) + 1, False
+    if whole and hi_ex and hi is not None:
+        hi, hi_ex = math.ceil(hi) - 1, False
+    return {"min": lo, "max": hi, "min_exclusive": lo_ex, "max_exclusive": hi_ex}
+
+
+def _from_field(f: Field) -> Variable:
+    """The FMU parameter of a scenario field ``controller.NAME``: its name, unit, default and bounds."""
+    whole = f.type is WHOLE
+    return Variable(f.name, PARAMETER, None if whole else f.unit, f.description, start=f.default,
+                    integer=whole, **_bounds(f, whole))
+
+
+CONTROLLER_FIELDS = tuple(f for f in FIELDS if f.section == "controller")
+
+
 def _table() -> tuple[Variable, ...]:
     pos: dict[str, Any] = {"min": 0.0, "min_exclusive": True}
-    nonneg: dict[str, Any] = {"min": 0.0}
 
     def real(kind, name, unit, text, **b):
-        return Variable(name, kind, REAL, unit, text, **b)
+        return Variable(name, kind, unit, text, **b)
 
     def par(name, unit, text, **b):
         return real(PARAMETER, name, unit, text, **b)
 
     def whole(name, text, lo, hi):
-        return Variable(name, PARAMETER, INTEGER, None, text, min=lo, max=hi)
+        return Variable(name, PARAMETER, None, text, integer=True, min=lo, max=hi)
+
+    def flag(kind, name, text):
+        return Variable(name, kind, None, text, boolean=True)
 
     joints = (1, 2)
     v: list[Variable] = [real(INDEPENDENT, "time", "s", "Simulation time")]
@@ -138,37 +137,19 @@ def _table() -> tuple[Variable, ...]:
         elif not m.name.startswith("violated"):
             unit, text = monitor[m.name[:-1]]
             v.append(real(OUTPUT, m.name, unit, f"{text}, joint {m.name[-1]}"))
+    # the law's own parameters are the scenario's controller.* fields, in the field table's order;
+    # q0 (a number, a pair or "auto") is the pair q0_1, q0_2 beside the flag q0_auto
+    counts: list[Variable] = []
+    for f in CONTROLLER_FIELDS:
+        if f.type is NUMBER:
+            v.append(_from_field(f))
+        elif f.type is WHOLE:
+            counts.append(_from_field(f))
+        elif f.name == "q0":
+            v += [par("q0_1", "1", "Tube: q0 of csch(q0 + alpha t/(Tc - t)), joint 1 (funnel: rho0 [rad])",
+                      **_bounds(f)),
+                  par("q0_2", "1", "As q0_1, joint 2", **_bounds(f))]
     v += [
-        par("Tp", "s", "Prescribed time of the gain mu = sigma/(Tp - t)", **pos),
-        par("sigma", "1", "Gain numerator: mu = sigma/(Tp - t)", **pos),
-        par("delta", "1/s", "mu after Tp", **pos),
-        par("mu_max", "1/s", "Cap of mu before Tp", **pos),
-        par("mu_const", "1/s", "The constant mu of const_mu", **pos),
-        par("gamma_a", "1/s", "Gain on s, (mu + gamma) s, gamma the mean of gamma_a and gamma_c", **nonneg),
-        par("gamma_c", "1/s", "See gamma_a", **nonneg),
-        par("Gamma_a", "1", "Actor learning rate: dW_a/dt = -Gamma_a mu (W_a - W_c)", **nonneg),
-        par("Gamma_c", "1", "Critic learning rate: dW_c/dt = -Gamma_c (Phi s' + mu W_c)", **nonneg),
-        par("rho", "1", "Width of the RBF activations exp(-|s - m_k|^2/rho^2)", **pos),
-        par("s_scale", "s", "Scale of s at the network's input", **nonneg),
-        par("q0_1", "1", "Tube: q0 of csch(q0 + alpha t/(Tc - t)), joint 1 (funnel: rho0 [rad])", **pos),
-        par("q0_2", "1", "As q0_1, joint 2", **pos),
-        par("q_inf", "rad", "Final size of the tube (funnel): q after Tc", **pos),
-        par("alpha", "1", "Rate of the tube: csch(q0 + alpha t/(Tc - t)) + q_inf", **pos),
-        par("Tc", "s", "Time at which the tube reaches q_inf", **pos),
-        par("lambda_lo", "1", "Lower bound at -lambda_lo q (shifted by sign(e(0)) (q - q_inf))", **pos),
-        par("lambda_hi", "1", "Upper bound at +lambda_hi q (shifted likewise)", **pos),
-        par("eps_min", "1", "The transformed error is clamped into (eps_min, 1 - eps_min)",
-            min=0.0, min_exclusive=True, max=0.5, max_exclusive=True),
-        par("funnel_a", "1/s", "Decay rate of the funnel (rho0 - q_inf) exp(-funnel_a t) + q_inf", **pos),
-        par("kp", "1/s2", "computed_torque_pd: proportional gain", **pos),
-        par("kd", "1/s", "computed_torque_pd: derivative gain", **pos),
-        par("smc_lambda", "1/s", "pt_smc: sliding surface s = de + smc_lambda e", **pos),
-        par("smc_T", "s", "pt_smc: predefined time of the reaching law", **pos),
-        par("smc_p", "1", "pt_smc: exponent of the reaching law", **pos),
-        par("smc_k", "1/s", "pt_smc: linear term -smc_k s of the reaching law", **nonneg),
-        par("smc_phi", "rad/s", "pt_smc: boundary layer, tanh(s/smc_phi) for sign(s)", **pos),
-        par("L_obs", "rad/s", "robust: bandwidth L of the disturbance observer", **pos),
-        par("k_ph", "rad/s2", "robust: set-valued part of the implicit sliding step, as an acceleration", **nonneg),
         par("sample_period", "s", "robust: the control period h its implicit step and observer are computed for "
             "(set it to the communication step size)", **pos),
         par("u_max", "N.m", "Actuator limit: the law saturates |tau_i| <= u_max (the largest double: none)", **pos),
@@ -192,13 +173,13 @@ def _table() -> tuple[Variable, ...]:
     ]
     for p in plant_variables.PLANT_PARAMETERS:  # the nominal model: the plant's parameters and bounds
         if not p.integer:
-            v.append(Variable(f"model_{p.name}", PARAMETER, REAL, p.unit, f"Nominal model: {p.description}",
+            v.append(Variable(f"model_{p.name}", PARAMETER, p.unit, f"Nominal model: {p.description}",
                               min=p.min, max=p.max, min_exclusive=p.min_exclusive, max_exclusive=p.max_exclusive))
     v += [
         # the built-in laws only: a plug-in law (Law.external) lives in another package, not in this FMU
         whole("law", f"Control law: {_codes(law.LAWS.values())} (docs/controller.md)", 0, len(law.LAWS) - 1),
         whole("boundary", f"Boundary: {_codes(Boundary)}", 0, len(Boundary) - 1),
-        whole("neurons", "RBF neurons, centres evenly on [-1, 1] (1, 1)", 1, law.MAX_NEURONS),
+        *counts,
         whole("reference_kind", "Reference: " + ", ".join(f"{c} {k}" for k, c in references.KINDS.items())
               + " (table: resources/" + TABLE_FILE + ")", 0, len(references.KINDS) - 1),
         whole("ramp_corners", "Reference step_ramp: number of corners", 0, MAX_CORNERS),
@@ -208,29 +189,16 @@ def _table() -> tuple[Variable, ...]:
     v.append(whole("model_mounting", f"Nominal model: {mounting.description}", int(mounting.min or 0),
                    int(mounting.max or 0)))
     v += [
-        Variable("violated", OUTPUT, BOOLEAN, None, "The error is outside the tube on a joint (raw eps not in (0, 1))"),
-        Variable("q0_auto", PARAMETER, BOOLEAN, None,
-                 "q0 = asinh(1/|e(0)|) per joint (funnel: rho0 with e(0) halfway to its wall), decided at "
-                 "exitInitializationMode; q0_1 and q0_2 are then unused"),
-        Variable("use_reference_inputs", PARAMETER, BOOLEAN, None,
-                 "true: y_r and its derivatives are the inputs yr*, dyr*, ddyr*; false: the reference parameters"),
+        flag(OUTPUT, "violated", "The error is outside the tube on a joint (raw eps not in (0, 1))"),
+        flag(PARAMETER, "q0_auto", "q0 = asinh(1/|e(0)|) per joint (funnel: rho0 with e(0) halfway to its wall), "
+             "decided at exitInitializationMode; q0_1 and q0_2 are then unused"),
+        flag(PARAMETER, "use_reference_inputs",
+             "true: y_r and its derivatives are the inputs yr*, dyr*, ddyr*; false: the reference parameters"),
     ]
     return tuple(v)
 
 
 VARIABLES = _table()
-_TYPE_ORDER = {REAL: 0, INTEGER: 1, BOOLEAN: 2}
-ORDERED = tuple(sorted(VARIABLES, key=lambda v: _TYPE_ORDER[v.type]))  # stable: table order within a type
-
-
-def value_references() -> dict[str, int]:
-    """Reals from 0 in table order, then the Integers, then the Booleans."""
-    return {v.name: i for i, v in enumerate(ORDERED)}
-
-
-def by_name(name: str) -> Variable:
-    return next(v for v in VARIABLES if v.name == name)
-
 
 # Param fields the exitInitializationMode computes rather than reads (Scenario.controller_vector)
 RESOLVED_PARAMS = ("q0_1", "q0_2", "sign_1", "sign_2")
@@ -266,17 +234,9 @@ def layout_header() -> str:
     return "\n".join(lines)
 
 
-_KIND_C = {INDEPENDENT: "KIND_INDEPENDENT", INPUT: "KIND_INPUT", OUTPUT: "KIND_OUTPUT", PARAMETER: "KIND_PARAMETER"}
-
-
-def _c_double(x: float) -> str:
-    return repr(float(x))
-
-
-def variables_header_body() -> str:
-    """crtube_controller_variables.h without its token: what the token is hashed from."""
-    vrs = value_references()
-    names = [v.name for v in ORDERED]
+def _law_tables(vrs: dict[str, int]) -> str:
+    """The controller's own C tables after the generic ones: where the law's parameter vector,
+    the nominal model and the monitor outputs are among the variables."""
     missing = [p.name for p in Param if p.name not in vrs and p.name not in RESOLVED_PARAMS]
     if missing:
         raise build.BuildError(f"crtube: controller FMU: Param.{missing[0]} has no variable in fmu_native.VARIABLES")
@@ -285,34 +245,9 @@ def variables_header_body() -> str:
         base = first.rstrip("1")
         assert all(vrs[f"{base}{j + 1}"] == vrs[first] + j * (3 if base.startswith("multisine") else 1)
                    for j in range(count)), first
-    bounded = [v for v in ORDERED if v.bounded]
     monitored = [m for m in Monitor if m.name in vrs]
-    ints = [v for v in ORDERED if v.type == INTEGER]
-    bools = [v for v in ORDERED if v.type == BOOLEAN]
     n_ref = max(3 + MAX_CORNERS + MAX_CORNERS + 1, 3 + 3 * MAX_COMPONENTS, 6)
-
-    def bound(v: Variable) -> str:
-        lo = "-DBL_MAX" if v.min is None else _c_double(v.min)
-        hi = "DBL_MAX" if v.max is None else _c_double(v.max)
-        return (f'    {{VR_{v.name}, {lo}, {hi}, {int(v.min_exclusive)}, {int(v.max_exclusive)}, '
-                f'"{v.bounds_problem}"}},')
-
-    lines = [
-        "#include <float.h>", "", f'#include "{LAYOUT_HEADER}"', "",
-        f"#define CTL_N_VARIABLES {len(ORDERED)}",
-        f"#define CTL_N_REAL {len(ORDERED) - len(ints) - len(bools)}",
-        f"#define CTL_INTEGER_VR0 {vrs[ints[0].name]}",
-        f"#define CTL_BOOLEAN_VR0 {vrs[bools[0].name]}", "",
-        "enum { " + ", ".join(f"{k} = {i}" for i, k in enumerate(_KIND_C.values())) + " };", "",
-        *[f"#define VR_{v.name} {vrs[v.name]}" for v in ORDERED], "",
-        "static const unsigned char CTL_KIND[CTL_N_VARIABLES] = {" + ", ".join(_KIND_C[v.kind] for v in ORDERED)
-        + "};",
-        "static const char *const CTL_NAME[CTL_N_VARIABLES] = {" + ", ".join(f'"{n}"' for n in names) + "};", "",
-        "/* Bounds of the parameters; the text is what a value outside them is told. */",
-        "typedef struct {", "    unsigned vr;", "    double min, max;",
-        "    unsigned char min_exclusive, max_exclusive;", "    const char *problem;", "} CtlBound;",
-        f"#define CTL_N_BOUNDED {len(bounded)}",
-        "static const CtlBound CTL_BOUNDS[CTL_N_BOUNDED] = {", *map(bound, bounded), "};", "",
+    return "\n".join([
         "/* Where each entry of the law's parameter vector comes from (CTL_RESOLVED: computed at",
         " * exitInitializationMode from e(0)), and each of the nominal model's. */",
         "#define CTL_RESOLVED 0xffffffffu",
@@ -326,15 +261,31 @@ def variables_header_body() -> str:
         + ", ".join(f"{{VR_{m.name}, MON_{m.name}}}" for m in monitored) + "};", "",
         f"#define CTL_REF_N {n_ref} /* the longest reference parameter vector */",
         f'#define CTL_START_FILE "{START_FILE}"',
-        f'#define CTL_TABLE_FILE "{TABLE_FILE}"', "",
-    ]
-    return "\n".join(lines)
+        f'#define CTL_TABLE_FILE "{TABLE_FILE}"', ""])
+
+
+_SPEC = G.ModelSpec(
+    MODEL_IDENTIFIER, MODEL_IDENTIFIER,
+    "Safe prescribed-time RL controller of a continuum robot (Jabari et al. 2025), crtube", VARIABLES, UNITS,
+    SHARED_SOURCES + LAW_SOURCES + (INSTANCE_SOURCE,), LAW_HEADERS + SHARED_HEADERS, MODEL_IDENTIFIER,
+    "crtube/controller/fmu_native.py and the scenario's field table", interfaces=("CoSimulation",),
+    discard="DoStep returning Discard when the torque stops being finite", c_prefix="CTL", header=VARIABLES_HEADER,
+    c_includes=(LAYOUT_HEADER,))
+SPEC = dataclasses.replace(_SPEC, c_extra=_law_tables(_SPEC.value_references()))
+ORDERED = SPEC.ordered
+
+
+def value_references() -> dict[str, int]:
+    """Reals from 0 in table order, then the Integers, then the Booleans."""
+    return SPEC.value_references()
+
+
+def by_name(name: str) -> Variable:
+    return SPEC.by_name(name)
 
 
 def variables_header(token: str) -> str:
-    return "\n".join(["/* Generated by crtube/controller/fmu_native.py from its variable table. Do not edit. */",
-                      "#ifndef CRTUBE_CONTROLLER_VARIABLES_H", "#define CRTUBE_CONTROLLER_VARIABLES_H", "",
-                      f'#define CTL_TOKEN "{token}"', "", variables_header_body(), "#endif", ""])
+    return G.c_header(SPEC, token)
 
 
 def source_files() -> list[Path]:
@@ -344,17 +295,14 @@ def source_files() -> list[Path]:
 
 
 def source_checksum() -> str:
-    """SHA-256 over what the binary is made of: the C sources, the generated headers (but the
-    token) and the variable table with its units and bounds (start values are not in it)."""
-    generated = ((LAYOUT_HEADER, layout_header()), (VARIABLES_HEADER, variables_header_body()),
-                 ("VARIABLES", repr(ORDERED)))
-    return named_sha256([*((path.name, path.read_bytes()) for path in source_files()),
-                         *((name, text.encode()) for name, text in generated)])
+    """The generator's checksum over what the binary is made of: the C sources, the law's layout
+    header, the variable table with its units and bounds (start values are not in the binary)."""
+    return G.source_checksum(SPEC, source_files(), {LAYOUT_HEADER: layout_header()})
 
 
 def token(checksum: str | None = None) -> str:
     """The GUID (FMI 2.0) and instantiation token (FMI 3.0), from the source checksum."""
-    return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "crtube:CrtubeController:" + (checksum or source_checksum()))) + "}"
+    return G.guid(SPEC, checksum or source_checksum())
 
 
 # ---- the binary, compiled once per sources and cached --------------------------------------------
@@ -484,76 +432,14 @@ def table_file(ref: references.Reference) -> str:
 
 # ---- modelDescription.xml ------------------------------------------------------------------------
 
-def _value_text(v: Variable, x) -> str:
-    if v.type == BOOLEAN:
-        return "true" if x else "false"
-    return str(int(x)) if v.type == INTEGER else repr(float(x))
-
-
 def model_description(values: dict[str, float | int | bool], fmi_version: int, tok: str,
                       scenario: Scenario) -> str:
-    v3 = fmi_version == 3
-    vrs = value_references()
-    version = build._version()
-    root = ET.Element("fmiModelDescription", {
-        "fmiVersion": "3.0" if v3 else "2.0", "modelName": MODEL_IDENTIFIER,
-        ("instantiationToken" if v3 else "guid"): tok,
-        "description": "Safe prescribed-time RL controller of a continuum robot (Jabari et al. 2025), crtube",
-        "author": "crtube developers", "version": version, "license": "MIT", "generationTool": f"crtube {version}",
-        "variableNamingConvention": "structured", **({} if v3 else {"numberOfEventIndicators": "0"})})
-    state_ = "FMUState" if v3 else "FMUstate"
-    attrs = {"modelIdentifier": MODEL_IDENTIFIER, f"canGetAndSet{state_}": "true",
-             f"canSerialize{state_}": "true", "canBeInstantiatedOnlyOncePerProcess": "false",
-             ("providesDirectionalDerivatives" if v3 else "providesDirectionalDerivative"): "false",
-             "canHandleVariableCommunicationStepSize": "true", "maxOutputDerivativeOrder": "0"}
-    if v3:
-        attrs.update(hasEventMode="false", providesIntermediateUpdate="false",
-                     canReturnEarlyAfterIntermediateUpdate="false")
-    else:
-        attrs.update(canNotUseMemoryManagementFunctions="false", canInterpolateInputs="false",
-                     canRunAsynchronuously="false")
-    cs = ET.SubElement(root, "CoSimulation", attrs)
-    if not v3:
-        files = ET.SubElement(cs, "SourceFiles")
-        for f in c_sources(2):
-            ET.SubElement(files, "File", {"name": f})
-    build.unit_definitions(root, {v.unit for v in VARIABLES if v.unit}, UNITS)
-    build.log_categories(root, "DoStep returning Discard when the torque stops being finite")
+    """The controller's modelDescription.xml from the one generator, with ``values`` (the
+    scenario's) as the start values and the scenario's run as the default experiment."""
     sim = scenario.sim
-    ET.SubElement(root, "DefaultExperiment", {"startTime": "0.0", "stopTime": repr(float(sim["duration"])),
-                                              "stepSize": repr(float(sim["h"]))})
-    mv = ET.SubElement(root, "ModelVariables")
-    causality = {INDEPENDENT: "independent", INPUT: "input", OUTPUT: "output", PARAMETER: "parameter"}
-    for v in ORDERED:
-        a = {"name": v.name, "valueReference": str(vrs[v.name]), "description": v.description,
-             "causality": causality[v.kind]}
-        if v.kind == PARAMETER:
-            a.update(variability="fixed", initial="exact")
-        elif v.kind != INDEPENDENT:
-            a["variability"] = "discrete" if v.type == BOOLEAN else "continuous"
-        t: dict[str, str] = {}
-        if v.kind in (INPUT, PARAMETER):
-            t["start"] = _value_text(v, values[v.name])
-        if v.unit and v.type == REAL:
-            t["unit"] = v.unit
-        for bound in ("min", "max"):  # FMI's bounds are inclusive: an exclusive one is only checked
-            b = getattr(v, bound)
-            if b is not None and not getattr(v, bound + "_exclusive"):
-                t[bound] = str(int(b)) if v.type == INTEGER else repr(float(b))
-        if v3:
-            ET.SubElement(mv, {REAL: "Float64", INTEGER: "Int32", BOOLEAN: "Boolean"}[v.type], {**a, **t})
-        else:
-            ET.SubElement(ET.SubElement(mv, "ScalarVariable", a), v.type, t)
-    ms = ET.SubElement(root, "ModelStructure")
-    index = {v.name: str(vrs[v.name] if v3 else i + 1) for i, v in enumerate(ORDERED)}
-    outputs = [v for v in ORDERED if v.kind == OUTPUT]
-    # outputs depend on the inputs (direct feedthrough) and on the memory: FMI's default, all knowns
-    for tag2, tag3 in (("Outputs", "Output"), ("InitialUnknowns", "InitialUnknown")):
-        parent = ms if v3 else ET.SubElement(ms, tag2)
-        for v in outputs:
-            ET.SubElement(parent, tag3 if v3 else "Unknown", {("valueReference" if v3 else "index"): index[v.name]})
-    ET.indent(root)
-    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+    return G.model_description(SPEC, tok, fmi_version, c_sources(2),
+                               {"startTime": "0.0", "stopTime": repr(float(sim["duration"])),
+                                "stepSize": repr(float(sim["h"]))}, values)
 
 
 # ---- the FMU ---------------------------------------------------------------------------------------

@@ -1,7 +1,8 @@
 """The plant: ContinuumRobot.fmu, built from ``fmu/c`` at install time.
 
 - :mod:`crtube.fmu.variables` — the one table of the FMU's variables
-- :mod:`crtube.fmu.build` — generates the model description and compiles the FMU
+- :mod:`crtube.fmu.generator` — the one generator: a variable table to C header, model description, GUID
+- :mod:`crtube.fmu.build` — compiles and zips the plant FMUs
 - :mod:`crtube.fmu.loader` — the installed FMU, its model description, fmpy instances
 - :mod:`crtube.fmu.open_loop` — a plain fmpy open-loop run (torques held constant)
 - :mod:`crtube.fmu.fmu_file` — reading any FMU file: identity, checksum, model description

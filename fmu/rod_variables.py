@@ -1,9 +1,9 @@
 """The variable table of the discretised-rod plant FMU, one table per number of segments N.
 
 N is structural: the 2N joint angles and rates are the FMU's continuous states, so each N is its
-own FMU (``crtube fmu build --model rod --segments N``). ``fmu/build.py`` generates the FMU's
-``crtube_variables.h`` and ``modelDescription.xml`` from :func:`variables` with the same
-generator as the two-DoF plant's table (:mod:`variables`), whose ``Variable`` it shares; see
+own FMU (``crtube fmu build --model rod --segments N``). ``fmu/generator.py`` generates the
+FMU's ``crtube_variables.h`` and ``modelDescription.xml`` from :func:`variables` as it does the
+two-DoF plant's table (:mod:`variables`), whose ``Variable`` it shares; see
 docs/rod-plant.md for the model.
 """
 

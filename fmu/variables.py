@@ -1,7 +1,8 @@
 """The one table of the plant FMU's variables.
 
 Both the C side (``crtube_variables.h``: value references, start values, kinds, names, the
-parameters' bounds) and ``modelDescription.xml`` are generated from this table at build time,
+parameters' bounds) and ``modelDescription.xml`` are generated from this table at build time
+(:mod:`generator`, whose ``Variable`` the table is made of),
 so value references cannot drift between them. Python code that checks plant parameters or
 needs their defaults takes them from here too (``check_parameter``, ``parameter_defaults``),
 so the FMU and its Python callers accept exactly the same values.
@@ -11,8 +12,12 @@ from __future__ import annotations
 
 import math
 import numbers
-from dataclasses import dataclass
 from typing import Any
+
+try:  # a package module at run time, a loose file when setup.py loads build.py before installation
+    from .generator import DERIVATIVE, INDEPENDENT, INPUT, OUTPUT, PARAMETER, STATE, TUNABLE, Variable
+except ImportError:
+    from generator import DERIVATIVE, INDEPENDENT, INPUT, OUTPUT, PARAMETER, STATE, TUNABLE, Variable  # type: ignore[no-redef]
 
 MODEL_NAME = "ContinuumRobot"
 
@@ -33,53 +38,6 @@ UNITS = {
     "N.m": {"kg": 1, "m": 2, "s": -2},
     "J": {"kg": 1, "m": 2, "s": -2},
 }
-
-# Kinds steer what the C glue allows (see fmi2_glue.c) and how the XML declares a variable.
-INDEPENDENT, STATE, DERIVATIVE, INPUT, OUTPUT, PARAMETER, TUNABLE = (
-    "independent", "state", "derivative", "input", "output", "parameter", "tunable")
-
-
-@dataclass(frozen=True)
-class Variable:
-    name: str
-    kind: str
-    unit: str | None
-    description: str
-    start: float | None = None
-    nominal: float | None = None
-    derivative_of: str | None = None
-    depends_on: tuple[str, ...] | None = None  # for outputs and derivatives; None = all knowns
-    integer: bool = False
-    min: float | None = None
-    max: float | None = None
-    # FMI's min and max are inclusive; an exclusive bound (l1 > 0) is checked but not declared.
-    min_exclusive: bool = False
-    max_exclusive: bool = False
-
-    @property
-    def c_name(self) -> str:
-        return self.name.replace("der(", "der_").replace(")", "")
-
-    @property
-    def bounds_problem(self) -> str:
-        """What a value outside the bounds is told, e.g. "must be > 0"; the C checks print the same."""
-        parts = []
-        if self.min is not None:
-            parts.append(f"{'>' if self.min_exclusive else '>='} {self.min:.16g}")
-        if self.max is not None:
-            parts.append(f"{'<' if self.max_exclusive else '<='} {self.max:.16g}")
-        if self.integer and len(parts) == 2 and not (self.min_exclusive or self.max_exclusive):
-            return f"must be a whole number from {self.min:.16g} to {self.max:.16g}"
-        return ("must be a whole number " if self.integer else "must be ") + " and ".join(parts)
-
-    def inside(self, x: float) -> bool:
-        """Whether a finite value satisfies the bounds (and is whole, for an integer)."""
-        if self.integer and x != int(x):
-            return False
-        if self.min is not None and not (x > self.min if self.min_exclusive else x >= self.min):
-            return False
-        return self.max is None or (x < self.max if self.max_exclusive else x <= self.max)
-
 
 POSITIVE: dict[str, Any] = {"min": 0.0, "min_exclusive": True}
 NON_NEGATIVE: dict[str, Any] = {"min": 0.0}

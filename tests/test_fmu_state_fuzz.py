@@ -11,7 +11,7 @@ import shutil
 import subprocess
 
 import pytest
-from crtube.fmu import build
+from crtube.fmu import build, generator
 
 ITERATIONS = 20000
 
@@ -339,7 +339,7 @@ def test_fuzzed_fmu_states_are_refused_or_safe_under_sanitizers(fmi_version, tmp
     gcc = shutil.which("gcc")
     if not gcc:
         pytest.fail("gcc (for -fsanitize=address,undefined) is not on PATH")
-    (tmp_path / build.GENERATED_HEADER).write_text(build.generate_header(build.model_guid()))
+    (tmp_path / build.GENERATED_HEADER).write_text(generator.c_header(build.PLANT, build.model_guid()))
     (tmp_path / "driver.c").write_text(DRIVER)
     exe = tmp_path / "fuzz"
     cmd = [gcc, "-std=c99", "-g", "-O1", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",

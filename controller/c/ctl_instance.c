@@ -422,7 +422,7 @@ static int state_problem(const FmuCore *c, const void *bytes, unsigned mode, cha
 }
 
 const FmuModel MODEL = {
-    .token = CTL_TOKEN,
+    .token = CTL_GUID,
     .interfaces = IFACE_CS,
     .instance_size = sizeof(Controller),
     .state_offset = offsetof(Controller, s),
