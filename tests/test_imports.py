@@ -18,9 +18,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 # the installed package -> its folder in the checkout, lowest layer first
-LAYERS = {"crtube": "crtube", "crtube.fmu": "fmu", "crtube.controller": "controller",
-          "crtube.campaigns": "campaigns", "crtube.cli": "cli"}
-RANK = {"crtube": 0, "crtube.fmu": 1, "crtube.controller": 2, "crtube.campaigns": 3, "crtube.cli": 4}
+LAYERS = {"crtube.fmu": "fmu", "crtube.controller": "controller", "crtube.campaigns": "campaigns", "crtube.cli": "cli"}
+RANK = {package: rank for rank, package in enumerate(LAYERS)}
 
 
 def modules() -> dict[str, Path]:
