@@ -26,7 +26,7 @@ from crtube.controller.layouts import ModelParam, Param, record_columns
 from crtube.controller.simulate import run
 from crtube.controller.status import Status
 from crtube.fmu import build, variables
-from crtube.fmu.checksum import SUBPACKAGES, package_dirs
+from crtube.fmu.checksum import SUBPACKAGES, code_checksum, package_dirs
 
 METHODS = ("fast", "fmpy", "continuous")
 ROOT = Path(__file__).resolve().parents[1]
@@ -163,6 +163,20 @@ def test_crtube_and_its_subpackages_come_from_one_install():
     assert len({d.parent for d in dirs}) == 1, dirs  # installed: inside crtube/; editable: the checkout's folders
     assert getattr(crtube, "__file__", None) is None  # a namespace: no folder of a checkout can stand for it
     assert not hasattr(crtube, "setup")
+
+
+def test_the_code_checksum_is_the_same_for_the_wheels_layout(tmp_path):
+    """Installed, the subpackages sit in site-packages/crtube/; editable, they are the checkout's
+    folders: the same sources give the same checksum either way."""
+    root = tmp_path / "site" / "crtube"
+    for name, d in zip(SUBPACKAGES, package_dirs(), strict=True):
+        shutil.copytree(d, root / name.split(".")[1], ignore=shutil.ignore_patterns("__pycache__"))
+    code = "from crtube.fmu.checksum import code_checksum, package_dirs; print(package_dirs()[0], code_checksum())"
+    out = subprocess.run([sys.executable, "-c", code], env={**os.environ, "PYTHONPATH": str(root.parent)},
+                         capture_output=True, text=True, check=True)
+    where, checksum = out.stdout.split()
+    assert Path(where) == (root / "fmu").resolve()
+    assert checksum == code_checksum()
 
 
 def test_from_the_repository_root_python_imports_the_installed_package():
