@@ -36,7 +36,8 @@ def fmu() -> None:
 @click.option("--model", type=TableChoice(_plant_models), default="cc", show_default=True,
               help="cc: the two-DoF constant-curvature plant; rod: the backbone as a discretised rod (as plant.model).")
 @click.option("--segments", type=int, default=None,
-              help="rod: rigid segments N per section (default: plant.segments's, docs/rod-plant.md); one FMU per N.")
+              help="rod: rigid segments N per section (default: plant.segments's default, docs/scenario.md); one FMU "
+                   "per N.")
 def build_cmd(out_dir: Path, fmi_version: str, model: str, segments: int | None) -> None:
     """Compile a plant FMU (ModelExchange and CoSimulation) from crtube's C sources for use in other FMI tools."""
     from crtube.fmu import build, rod_variables
