@@ -21,12 +21,22 @@ SEGMENT_RANGE = (1, 100)  # per section; 100 makes 400 states, an O(N^3) Cholesk
 # A 3 mm steel wire (the default I = pi d^4/64 and E of steel), 7850 kg/m3: rho_l = 7850 pi (1.5e-3)^2.
 RHO_L_DEFAULT = 0.0555
 
-# The default co-simulation sub-step is MAX_STEP_N2 / N^2: the stiffest mode of the chain grows as
-# N^2 (a joint's stiffness E I N / l over a body's inertia rho_l (l/N)^3 / 3). The constant puts that
-# mode at |lambda| dt ~ 0.09 for the default parameters: a 30-fold margin to classic RK4's stability
-# limit 2.83 on the imaginary axis, and small enough that the co-simulation follows the modes a
-# bent start excites (a third of the limit would be stable but 1e-2 rad off; docs/rod-plant.md).
-MAX_STEP_N2 = 3e-4
+# The end disks: 10 g (the tip masses m1, m2) of radius 11.06 mm, thin, turning about a diameter:
+# J = m r^2/4 = 3.06e-7 kg m^2, the figure the paper's Table 1 prints under the swapped label
+# (docs/plant-model.md).
+DISK_MASS, DISK_RADIUS = 0.01, 0.01106
+J_DEFAULT = 3.06e-7
+
+# Kelvin-Voigt bending damping of the backbone (Till, Aloi & Rucker, IJRR 2019, their tendon robot):
+# the bending moment B_bt dkappa/dt, B_bt/ds on each joint.
+B_BT_DEFAULT = 5e-4
+
+# The default co-simulation sub-step, the same for every N: the L-stable ROS2 step (rod.c) takes the
+# chain's stiff spring-damper modes implicitly, so the step is set by the accuracy wanted on the
+# physical modes, not by the stiffest eigenvalue, which grows as N^2. At 1e-5 s the fifth mode (306 Hz)
+# is at omega dt = 0.02 and torque steps leave the co-simulation within 1e-5 rad of a tight
+# ModelExchange solution (second order: 1.9e-4 rad at 5e-5 s; docs/rod-plant.md).
+MAX_STEP = 1e-5
 
 FORCES = ("tau1", "tau2", "d1", "d2", "F_tip_x", "F_tip_z")
 
@@ -47,11 +57,12 @@ def states(segments: int) -> tuple[str, ...]:
 
 def work_size(segments: int) -> int:
     """Doubles of scratch memory rod.c needs: its ROD_WORK_SIZE(N), which rod_plant.c checks."""
-    return 4 * segments * segments + 36 * segments
+    return 12 * segments * segments + 48 * segments
 
 
 def default_max_step(segments: int) -> float:
-    return MAX_STEP_N2 / segments**2
+    del segments  # the implicit step's size does not depend on N
+    return MAX_STEP
 
 
 def _joint(k: int, segments: int) -> str:
@@ -101,21 +112,24 @@ def variables(segments: int) -> tuple[V.Variable, ...]:
                    **POSITIVE),
         V.Variable("E", V.PARAMETER, "Pa", "Young's modulus of the backbone", 2.1e11, **POSITIVE),
         V.Variable("I", V.PARAMETER, "m4", "Second moment of area of the backbone", 3.97e-12, **POSITIVE),
-        V.Variable("J1", V.PARAMETER, "kg.m2", "Rotary inertia of end disk 1 about the bending axis", 0.0,
-                   **NON_NEGATIVE),
-        V.Variable("J2", V.PARAMETER, "kg.m2", "Rotary inertia of end disk 2 about the bending axis", 0.0,
-                   **NON_NEGATIVE),
+        V.Variable("J1", V.PARAMETER, "kg.m2", "Rotary inertia of end disk 1 about the bending axis (10 g, "
+                   "radius 11.06 mm)", J_DEFAULT, **NON_NEGATIVE),
+        V.Variable("J2", V.PARAMETER, "kg.m2", "Rotary inertia of end disk 2 about the bending axis (10 g, "
+                   "radius 11.06 mm)", J_DEFAULT, **NON_NEGATIVE),
         V.Variable("g", V.PARAMETER, "m/s2", "Gravitational acceleration", 9.81),
         V.Variable("b1", V.PARAMETER, "N.m.s/rad", "Viscous damping of theta1 (N b1 on each joint of section 1)",
                    0.0, **NON_NEGATIVE),
         V.Variable("b2", V.PARAMETER, "N.m.s/rad", "Viscous damping of theta2 (N b2 on each joint of section 2)",
                    0.0, **NON_NEGATIVE),
+        V.Variable("B_bt", V.PARAMETER, "N.m2.s", "Kelvin-Voigt bending damping of the backbone (B_bt/ds on each "
+                   "joint; Till, Aloi & Rucker 2019)", B_BT_DEFAULT, **NON_NEGATIVE),
         V.Variable("theta1_start", V.PARAMETER, "rad", "Initial theta1, spread evenly over section 1's joints "
                    "(added to their start values)", 0.0),
         V.Variable("theta2_start", V.PARAMETER, "rad", "Initial theta2, spread evenly over section 2's joints "
                    "(added to their start values)", 0.0),
         V.Variable("max_step", V.TUNABLE, "s",
-                   "Co-simulation: largest RK4 sub-step; doStep takes ceil(h/max_step) equal sub-steps",
+                   "Co-simulation: largest ROS2 (L-stable Rosenbrock) sub-step; doStep takes ceil(h/max_step) "
+                   "equal sub-steps",
                    default_max_step(segments), **POSITIVE),
         V.Variable("mounting", V.PARAMETER, None, "0 standing (gravity along -z), 1 hanging, 2 horizontal",
                    0, integer=True, min=0, max=2),
@@ -123,3 +137,10 @@ def variables(segments: int) -> tuple[V.Variable, ...]:
 
 
 UNITS = {**V.UNITS, "N": {"kg": 1, "m": 1, "s": -2}, "kg/m": {"kg": 1, "m": -1}}
+
+
+def parameter_defaults(segments: int = DEFAULT_SEGMENTS) -> dict[str, float | int]:
+    """Name -> default of each physical parameter of the rod (the bench robot's: end-disk inertia,
+    Kelvin-Voigt damping), for the callers that fill in what a scenario leaves out."""
+    return {v.name: int(v.start or 0) if v.integer else float(v.start or 0.0) for v in variables(segments)
+            if v.kind == V.PARAMETER and not v.name.endswith("_start")}

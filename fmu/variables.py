@@ -26,6 +26,7 @@ UNITS = {
     "kg.m2": {"kg": 1, "m": 2},
     "m/s2": {"m": 1, "s": -2},
     "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
+    "N.m2.s": {"kg": 1, "m": 3, "s": -1},
     "rad": {"rad": 1},
     "rad/s": {"rad": 1, "s": -1},
     "rad/s2": {"rad": 1, "s": -2},
@@ -133,6 +134,9 @@ VARIABLES: tuple[Variable, ...] = (
     Variable("F_tip_z", INPUT, "N", "External force on the tip of section 2, z", 0.0),
     Variable("mounting", PARAMETER, None, "0 standing (gravity along -z), 1 hanging, 2 horizontal",
              0, integer=True, min=0, max=2),
+    # An option beside b1, b2 (the paper has no damping): the rod plant's damping in the same units.
+    Variable("B_bt", PARAMETER, "N.m2.s", "Kelvin-Voigt bending damping of the backbone (adds B_bt/l_i to b_i)",
+             0.0, **NON_NEGATIVE),
 )
 
 REALS = tuple(v for v in VARIABLES if not v.integer)
@@ -155,6 +159,8 @@ def by_name(name: str) -> Variable:
 PLANT_PARAMETERS: tuple[Variable, ...] = tuple(
     by_name(n) for n in ("l1", "l2", "m1", "m2", "E", "I", "J1", "J2", "g", "b1", "b2", "mounting"))
 SOLVER_PARAMETERS: tuple[Variable, ...] = (by_name("max_step"),)
+# Physical options outside the nominal model's layout (the laws' design model has b1, b2 only).
+OPTION_PARAMETERS: tuple[Variable, ...] = (by_name("B_bt"),)
 
 
 def parameter_defaults() -> dict[str, float | int]:
@@ -168,7 +174,7 @@ def check_parameter(name: str, value) -> str | None:
 
     These are the checks of fmi2ExitInitializationMode (plant_instance.c), from the same bounds.
     """
-    v = next((p for p in PLANT_PARAMETERS + SOLVER_PARAMETERS if p.name == name), None)
+    v = next((p for p in PLANT_PARAMETERS + SOLVER_PARAMETERS + OPTION_PARAMETERS if p.name == name), None)
     if v is None:
         raise KeyError(name)
     if isinstance(value, bool) or not isinstance(value, numbers.Real):

@@ -316,7 +316,7 @@ Status model_do_step(FmuCore *c, double t0, double h, const char *fn) {
     states_of(s, x);
     double F[2], tip[2];
     forces_of(s, F, tip);
-    int done = plant_rk4(s->r, s->i, x, F, tip, dt, n, pl->work);
+    int done = plant_steps(s->r, s->i, x, F, tip, dt, n, pl->work);
     for (int k = 0; k < CRT_N_STATES; k++) s->r[CRT_STATE_VR[k]] = x[k];
     invalidate(s);
     if (done < n) {

@@ -18,10 +18,11 @@ int plant_derivatives(const double *r, const int *i, const double x[], const dou
 /* The outputs (the tip, the energies, and what else the plant reports) into r. */
 void plant_outputs(double *r, const int *i, const double x[], double *work);
 
-/* n classic RK4 steps of dt from x with F and tip held; returns the steps whose result is
- * finite, x holding the last finite state. */
-int plant_rk4(const double *r, const int *i, double x[], const double F[2], const double tip[2], double dt, int n,
-              double *work);
+/* n steps of dt of the plant's co-simulation integrator (robot.c: classic RK4, rod.c: ROS2)
+ * from x with F and tip held; returns the steps whose result is finite, x holding the last
+ * finite state. */
+int plant_steps(const double *r, const int *i, double x[], const double F[2], const double tip[2], double dt, int n,
+                double *work);
 
 /* The sections' bending angles and rates at x, for messages. */
 void plant_sections(const double *r, const int *i, const double x[], double theta[2], double omega[2]);

@@ -7,8 +7,10 @@
 #include "fp_contract.h"
 
 static RobotParams params_of(const double *r, const int *i) {
-    RobotParams p = {r[VR_l1], r[VR_l2], r[VR_m1], r[VR_m2], r[VR_E], r[VR_I], r[VR_J1], r[VR_J2],
-                     r[VR_g], r[VR_b1], r[VR_b2], i[VR_mounting - CRT_INTEGER_VR0]};
+    /* B_bt, the backbone's Kelvin-Voigt damping, is a damping of theta_i = l_i kappa_i: B_bt/l_i. */
+    RobotParams p = {r[VR_l1], r[VR_l2], r[VR_m1], r[VR_m2], r[VR_E], r[VR_I], r[VR_J1], r[VR_J2], r[VR_g],
+                     r[VR_b1] + r[VR_B_bt] / r[VR_l1], r[VR_b2] + r[VR_B_bt] / r[VR_l2],
+                     i[VR_mounting - CRT_INTEGER_VR0]};
     return p;
 }
 
@@ -29,8 +31,8 @@ void plant_outputs(double *r, const int *i, const double x[], double *work) {
     r[VR_E_pot] = robot_potential_energy(&p, x);
 }
 
-int plant_rk4(const double *r, const int *i, double x[], const double F[2], const double tip[2], double dt, int n,
-              double *work) {
+int plant_steps(const double *r, const int *i, double x[], const double F[2], const double tip[2], double dt, int n,
+                double *work) {
     (void)work;
     RobotParams p = params_of(r, i);
     return robot_rk4(&p, x, F, tip, dt, n);

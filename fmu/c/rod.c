@@ -75,10 +75,19 @@ static void absolute(int n, const double q[], const double qd[], double s[], dou
     }
 }
 
-int rod_acceleration(const RodParams *p, const double q[], const double qd[], const double tau[2],
-                     const double F_tip[2], double qdd[], double *work) {
+static double joint_stiffness(const RodParams *p, int j) { return p->E * p->I / piece(p, j >= p->segments); }
+
+double rod_joint_damping(const RodParams *p, int j) {
+    int section = j >= p->segments;
+    return p->segments * (section ? p->b2 : p->b1) + p->B_bt / piece(p, section);
+}
+
+/* M(q) (lower triangle, row-major: M[b n + k] for k <= b) and rhs = B tau + J^T F_tip - h - K q - D q'
+ * at (q, q'); scratch: 5 n doubles. */
+static void rod_terms(const RodParams *p, const double q[], const double qd[], const double tau[2],
+                      const double F_tip[2], double M[], double rhs[], double *scratch) {
     const int N = p->segments, n = 2 * N;
-    double *M = work, *s = M + n * n, *c = s + n, *Om = c + n, *apx = Om + n, *apz = apx + n, *rhs = apz + n;
+    double *s = scratch, *c = s + n, *Om = c + n, *apx = Om + n, *apz = apx + n;
     double gx, gz;
     gravity(p, &gx, &gz);
     absolute(n, q, qd, s, c, Om);
@@ -118,37 +127,51 @@ int rod_acceleration(const RodParams *p, const double q[], const double qd[], co
         Nb += moment(dx, dz, Fx, Fz) + B.h * moment(s[b], c[b], rx, rz);
         Fx += B.m * rx - w * s[b];
         Fz += B.m * rz - w * c[b];
-        int section = b >= N;
-        double k = p->E * p->I / piece(p, section), damping = N * (section ? p->b2 : p->b1);
-        rhs[b] = tau[section] - Nb - k * q[b] - damping * qd[b];
+        rhs[b] = tau[b >= N] - Nb - joint_stiffness(p, b) * q[b] - rod_joint_damping(p, b) * qd[b];
     }
+}
 
-    /* Cholesky M = L L^T in place (lower triangle, row-major), then the two triangular solves. */
+/* Cholesky A = L L^T in place (lower triangle, row-major); 0, or -1 if A is not positive definite. */
+static int cholesky(int n, double A[]) {
     for (int j = 0; j < n; j++) {
-        double *Mj = M + j * n;
+        double *Aj = A + j * n;
         for (int k = 0; k < j; k++) {
-            double *Mk = M + k * n, sum = Mj[k];
-            for (int i = 0; i < k; i++) sum -= Mj[i] * Mk[i];
-            Mj[k] = sum / Mk[k];
+            double *Ak = A + k * n, sum = Aj[k];
+            for (int i = 0; i < k; i++) sum -= Aj[i] * Ak[i];
+            Aj[k] = sum / Ak[k];
         }
-        double d = Mj[j];
-        for (int i = 0; i < j; i++) d -= Mj[i] * Mj[i];
-        if (!(d > 0.0)) {
-            for (int i = 0; i < n; i++) qdd[i] = NAN;
-            return -1;
-        }
-        Mj[j] = sqrt(d);
+        double d = Aj[j];
+        for (int i = 0; i < j; i++) d -= Aj[i] * Aj[i];
+        if (!(d > 0.0)) return -1;
+        Aj[j] = sqrt(d);
     }
+    return 0;
+}
+
+/* x <- (L L^T)^-1 x, the two triangular solves. */
+static void cholesky_solve(int n, const double L[], double x[]) {
     for (int j = 0; j < n; j++) {
-        double sum = rhs[j];
-        for (int i = 0; i < j; i++) sum -= M[j * n + i] * qdd[i];
-        qdd[j] = sum / M[j * n + j];
+        double sum = x[j];
+        for (int i = 0; i < j; i++) sum -= L[j * n + i] * x[i];
+        x[j] = sum / L[j * n + j];
     }
     for (int j = n - 1; j >= 0; j--) {
-        double sum = qdd[j];
-        for (int i = j + 1; i < n; i++) sum -= M[i * n + j] * qdd[i];
-        qdd[j] = sum / M[j * n + j];
+        double sum = x[j];
+        for (int i = j + 1; i < n; i++) sum -= L[i * n + j] * x[i];
+        x[j] = sum / L[j * n + j];
     }
+}
+
+int rod_acceleration(const RodParams *p, const double q[], const double qd[], const double tau[2],
+                     const double F_tip[2], double qdd[], double *work) {
+    const int n = 2 * p->segments;
+    double *M = work, *scratch = M + n * n;
+    rod_terms(p, q, qd, tau, F_tip, M, qdd, scratch);
+    if (cholesky(n, M) != 0) {
+        for (int i = 0; i < n; i++) qdd[i] = NAN;
+        return -1;
+    }
+    cholesky_solve(n, M, qdd);
     return 0;
 }
 
@@ -216,27 +239,56 @@ static int all_finite(const double x[], int n) {
     return 1;
 }
 
-static int rk4_derivative(const RodParams *p, const double x[], const double tau[2], const double F[2],
-                          double dx[], double *work) {
-    int n = 2 * p->segments;
-    for (int i = 0; i < n; i++) dx[i] = x[n + i];
-    return rod_acceleration(p, x, x + n, tau, F, dx + n, work);
+/* One ROS2 step from x = (q, v), n joints. With W = [[0, I], [-M0^-1 K, -M0^-1 D]] (M0 = M(q_n)),
+ * each stage solves (I - g dt W) k = r; its velocity half is
+ *     (M0 + g dt D + (g dt)^2 K) k_v = M0 r_v - g dt K r_q,   k_q = r_q + g dt k_v,
+ * with one Cholesky factor S of that SPD matrix for both stages (K, D diagonal). Stage 1 needs
+ * M0 r_v = rhs(x_n) only; stage 2 evaluates the full dynamics at x_n + dt k1. */
+static int ros2_step(const RodParams *p, const double x[], const double tau[2], const double F[2], double dt,
+                     double xn[], double *work) {
+    const int n = 2 * p->segments, nx = 2 * n;
+    const double g = 1.0 + 1.0 / sqrt(2.0), gdt = g * dt;
+    double *M0 = work, *S = M0 + n * n, *My = S + n * n, *k1 = My + n * n, *k2 = k1 + nx, *y = k2 + nx;
+    double *r = y + nx, *a = r + n, *scratch = a + n;
+    const double *v = x + n;
+    rod_terms(p, x, v, tau, F, M0, r, scratch);
+    for (int j = 0; j < n; j++) {
+        for (int k = 0; k <= j; k++) S[j * n + k] = M0[j * n + k];
+        S[j * n + j] += gdt * rod_joint_damping(p, j) + gdt * gdt * joint_stiffness(p, j);
+    }
+    if (cholesky(n, S) != 0) return -1;
+
+    double *kq1 = k1, *kv1 = k1 + n, *kq2 = k2, *kv2 = k2 + n;
+    for (int j = 0; j < n; j++) kv1[j] = r[j] - gdt * joint_stiffness(p, j) * v[j];
+    cholesky_solve(n, S, kv1);
+    for (int j = 0; j < n; j++) kq1[j] = v[j] + gdt * kv1[j];
+
+    for (int i = 0; i < nx; i++) y[i] = x[i] + dt * k1[i];
+    rod_terms(p, y, y + n, tau, F, My, a, scratch);
+    if (cholesky(n, My) != 0) return -1;
+    cholesky_solve(n, My, a);
+    /* r_q = v(y) - 2 k1_q into kq2, r_v = a(y) - 2 k1_v into a; then M0 r_v - g dt K r_q. */
+    for (int j = 0; j < n; j++) {
+        kq2[j] = y[n + j] - 2.0 * kq1[j];
+        a[j] -= 2.0 * kv1[j];
+    }
+    for (int j = 0; j < n; j++) {
+        double sum = 0.0;
+        for (int k = 0; k < n; k++) sum += (k <= j ? M0[j * n + k] : M0[k * n + j]) * a[k];
+        kv2[j] = sum - gdt * joint_stiffness(p, j) * kq2[j];
+    }
+    cholesky_solve(n, S, kv2);
+    for (int j = 0; j < n; j++) kq2[j] += gdt * kv2[j];
+    for (int i = 0; i < nx; i++) xn[i] = x[i] + (1.5 * dt) * k1[i] + (0.5 * dt) * k2[i];
+    return 0;
 }
 
-int rod_rk4(const RodParams *p, double x[], const double tau[2], const double F[2], double dt, int steps,
-            double *work) {
+int rod_ros2(const RodParams *p, double x[], const double tau[2], const double F[2], double dt, int steps,
+             double *work) {
     const int nx = 4 * p->segments;
-    double *k1 = work, *k2 = k1 + nx, *k3 = k2 + nx, *k4 = k3 + nx, *y = k4 + nx, *xn = y + nx, *scratch = xn + nx;
+    double *xn = work, *scratch = xn + nx;
     for (int step = 0; step < steps; step++) {
-        int bad = rk4_derivative(p, x, tau, F, k1, scratch);
-        for (int i = 0; i < nx; i++) y[i] = x[i] + (dt / 2.0) * k1[i];
-        bad |= rk4_derivative(p, y, tau, F, k2, scratch);
-        for (int i = 0; i < nx; i++) y[i] = x[i] + (dt / 2.0) * k2[i];
-        bad |= rk4_derivative(p, y, tau, F, k3, scratch);
-        for (int i = 0; i < nx; i++) y[i] = x[i] + dt * k3[i];
-        bad |= rk4_derivative(p, y, tau, F, k4, scratch);
-        for (int i = 0; i < nx; i++) xn[i] = x[i] + (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-        if (bad || !all_finite(xn, nx)) return step;
+        if (ros2_step(p, x, tau, F, dt, xn, scratch) != 0 || !all_finite(xn, nx)) return step;
         for (int i = 0; i < nx; i++) x[i] = xn[i];
     }
     return steps;

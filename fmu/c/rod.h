@@ -25,11 +25,12 @@ typedef struct {
     double J1, J2;     /* rotary inertia of the end disks [kg m^2] */
     double g;          /* gravitational acceleration [m/s^2] */
     double b1, b2;     /* damping of each section's bending angle [N m s/rad] */
+    double B_bt;       /* Kelvin-Voigt bending damping of the backbone [N m^2 s]: B_bt/ds per joint */
     int mounting;      /* RodMounting */
 } RodParams;
 
-/* Doubles of scratch memory that rod_acceleration and rod_rk4 need for N segments per section. */
-#define ROD_WORK_SIZE(N) (4 * (N) * (N) + 36 * (N))
+/* Doubles of scratch memory that rod_acceleration and rod_ros2 need for N segments per section. */
+#define ROD_WORK_SIZE(N) (12 * (N) * (N) + 48 * (N))
 
 /* Accelerations q'' for section torques tau = (tau1 + d1, tau2 + d2) and a tip force
  * F_tip = (Fx, Fz) [N]. Returns 0, or -1 if M is not positive definite (q'' is then not
@@ -49,10 +50,16 @@ double rod_kinetic_energy(const RodParams *p, const double q[], const double qd[
 /* Gravity plus elastic energy, zero for the straight rod. */
 double rod_potential_energy(const RodParams *p, const double q[]);
 
-/* n classic RK4 steps of length dt on x = (q, q'), 4N values, with tau and F_tip held constant;
- * the arithmetic order of robot_rk4. Returns the number of completed steps whose result is
- * finite; x holds the last finite state. */
-int rod_rk4(const RodParams *p, double x[], const double tau[2], const double F_tip[2], double dt, int n,
-            double *work);
+/* Viscous damping of joint j [N m s/rad]: N b_i (the section's b_i shared as its springs share
+ * the stiffness) plus the backbone's Kelvin-Voigt B_bt/ds_i. */
+double rod_joint_damping(const RodParams *p, int j);
+
+/* n steps of length dt on x = (q, q'), 4N values, with tau and F_tip held constant, by the
+ * two-stage L-stable Rosenbrock-W method ROS2 (gamma = 1 + 1/sqrt 2; order 2 for any W) with W
+ * the Jacobian of the spring-damper part at the step's start, -M(q_n)^-1 (K q + D q'): the stiff
+ * part is implicit, the rest explicit (docs/rod-plant.md). Returns the number of completed steps
+ * whose result is finite; x holds the last finite state. */
+int rod_ros2(const RodParams *p, double x[], const double tau[2], const double F_tip[2], double dt, int n,
+             double *work);
 
 #endif

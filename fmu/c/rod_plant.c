@@ -13,7 +13,7 @@ typedef char work_size_is_rods[CRT_WORK_SIZE >= ROD_WORK_SIZE(ROD_SEGMENTS) ? 1 
 
 static RodParams params_of(const double *r, const int *i) {
     RodParams p = {ROD_SEGMENTS, r[VR_l1], r[VR_l2], r[VR_m1], r[VR_m2], r[VR_rho_l], r[VR_E], r[VR_I],
-                   r[VR_J1], r[VR_J2], r[VR_g], r[VR_b1], r[VR_b2], i[VR_mounting - CRT_INTEGER_VR0]};
+                   r[VR_J1], r[VR_J2], r[VR_g], r[VR_b1], r[VR_b2], r[VR_B_bt], i[VR_mounting - CRT_INTEGER_VR0]};
     return p;
 }
 
@@ -38,10 +38,10 @@ void plant_outputs(double *r, const int *i, const double x[], double *work) {
     r[VR_E_pot] = rod_potential_energy(&p, x);
 }
 
-int plant_rk4(const double *r, const int *i, double x[], const double F[2], const double tip[2], double dt, int n,
-              double *work) {
+int plant_steps(const double *r, const int *i, double x[], const double F[2], const double tip[2], double dt, int n,
+                double *work) {
     RodParams p = params_of(r, i);
-    return rod_rk4(&p, x, F, tip, dt, n, work);
+    return rod_ros2(&p, x, F, tip, dt, n, work);
 }
 
 void plant_sections(const double *r, const int *i, const double x[], double theta[2], double omega[2]) {
