@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import controller_fmu, law, metrics, plugins, references
+from . import controller_fmu, law, metrics, plugins, references, stiff
 from .jit import hot, hot_loop
 from .layouts import (
     REC_FORCES,
@@ -108,15 +108,19 @@ class Scratch(NamedTuple):
     hist: np.ndarray        # the last delay + 1 true states, for the measurement delay
     timespec: np.ndarray    # the clock's struct timespec (two int64)
     flags: np.ndarray       # fmi2CompletedIntegratorStep's two fmi2Boolean results
+    jac: np.ndarray         # ROS2's matrix (stiff.ros2), 0 x 0 for the other integrators
+    piv: np.ndarray         # its pivots
 
 
-def scratch(neurons: int, delay: int = 0, n_states: int = 4) -> Scratch:
-    """``n_states``: the plant FMU's continuous states (the RK4 stages' size)."""
+def scratch(neurons: int, delay: int = 0, n_states: int = 4, integrator: int = stiff.RK4) -> Scratch:
+    """``n_states``: the plant FMU's continuous states (the integrator stages' size);
+    ``integrator``: the loop's ``me`` code."""
     n = max(neurons, 1)
     v = np.zeros
     return Scratch(v(n), v(4 * n), v(len(Monitor)), v(2), v(2), v(2), v(2), v(N_DISTURBANCES), v(4),
                    v(N_INPUTS), v(n_states), v(n_states), v(n_states), v(n_states), v(n_states), v((delay + 1, 4)),
-                   np.zeros(2, dtype=np.int64), np.zeros(2, dtype=np.int32))
+                   np.zeros(2, dtype=np.int64), np.zeros(2, dtype=np.int32),
+                   stiff.jacobian_scratch(n_states, integrator), np.zeros(n_states, dtype=np.int64))
 
 
 @hot
@@ -274,8 +278,10 @@ def loop(fns, comp, me, n_steps, h, substeps, x, xs, vr_in, sel, fold, vr_x, com
     """The sampled-data loop: returns (Stop code, the step it stopped at). ``budget`` [s] of
     wall time counts from here, after compilation: past it the loop stops with Stop.timeout.
 
-    x is the measured (theta, omega), read from the FMU's variables vr_x after every step; xs
-    the ME plant's continuous states, which RK4 steps (the built-in plant's are x itself);
+    ``me``: 0 Co-Simulation (the FMU's doStep), else the ModelExchange integrator (stiff.RK4,
+    stiff.ROS2). x is the measured (theta, omega), read from the FMU's variables vr_x after every
+    step; xs the ME plant's continuous states, which the integrator steps (the built-in plant's
+    are x itself);
     vr_in, sel, fold say which of crtube's inputs the FMU takes (fill_inputs); ``completed``
     calls fmi2CompletedIntegratorStep after each RK4 step, for an FMU that needs it. ``ext``
     (plugins.External) is the plug-in law the loop calls when cp's law is Law.external, ``ctl``
@@ -302,7 +308,12 @@ def loop(fns, comp, me, n_steps, h, substeps, x, xs, vr_in, sel, fold, vr_x, com
         t = k * h
         if me:
             for sub in range(substeps):
-                stop = _rk4(fns, comp, t + sub * dt, dt, xs, ws)
+                if me == stiff.ROS2:
+                    stop = stiff.ros2(fns, comp, t + sub * dt, dt, xs, ws)
+                    if stop == Stop.fmu_error and beyond_limit(ws.y):
+                        stop = Stop.state_diverged
+                else:
+                    stop = _rk4(fns, comp, t + sub * dt, dt, xs, ws)
                 if stop != Stop.completed:
                     return stop, k
                 if beyond_limit(xs):

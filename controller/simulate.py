@@ -10,7 +10,7 @@ import pandas as pd
 from crtube.fmu import controller_map
 from fmpy.fmi1 import FMICallException
 
-from . import controller_fmu, engine, fmu_session, metrics, plugins
+from . import controller_fmu, engine, fmu_session, metrics, plugins, stiff
 from .result import BUILT_IN, CONTROLLER_FMU, Result
 from .scenario import METHODS, Scenario
 from .status import Status, Stop, classify
@@ -67,10 +67,12 @@ def run(prep: engine.Prepared, method: str, timeout: float | None = None) -> Res
         assert prep.controller_fmu is not None
         return _failed_start(prep, f"{prep.controller_fmu.name} failed its initialisation: {exc}", method,
                              _time.perf_counter() - started)
-    stop, k_stop = engine.loop(fns, comp, prep.interface == "ModelExchange", prep.n_steps, prep.h,
+    me = 0 if prep.interface != "ModelExchange" else stiff.integrator(prep.scenario.sim["integrator"],
+                                                                      prep.scenario.plant.get("model") == "rod")
+    stop, k_stop = engine.loop(fns, comp, me, prep.n_steps, prep.h,
                                prep.substeps, x, xs, wires.vr_in, wires.sel, wires.fold, wires.vr_x, wires.completed,
                                prep.cp, prep.mp, prep.ref.arrays, prep.dist, mem, ext, ctl,
-                               engine.scratch(prep.neurons, prep.dist.delay, len(xs)), judge, rec, prep.rec_every,
+                               engine.scratch(prep.neurons, prep.dist.delay, len(xs), me), judge, rec, prep.rec_every,
                                budget)
     wall = _time.perf_counter() - started
     t_last = k_stop * prep.h
