@@ -3,7 +3,9 @@
 A deliberate second implementation of the physics in fmu/c/robot.c, with its own parameters
 (which may differ from the plant's, to study mismatch); tests hold it to the FMU within 1e-12.
 Parameters are a float64 vector in the layout ``ModelParam`` so numba-compiled loops can take
-it; their defaults are the plant FMU's, from its variable table.
+it; their defaults are the plant FMU's, from its variable table. One entry follows that layout,
+at ``RHO_L``: the backbone's mass per length, which the constant-curvature Lagrangian carries
+when it is > 0 (``distributed``; docs/plant-model.md); 0, the default, is the paper's lumped model.
 """
 
 from __future__ import annotations
@@ -18,11 +20,17 @@ from .layouts import ModelParam
 
 PARAMS = tuple(ModelParam.__members__)
 DEFAULTS = variables.parameter_defaults()
+RHO_L = len(PARAMS)  # the design model's backbone mass per length [kg/m], after the ModelParam layout
+
+# Gauss-Legendre nodes and weights on [0, 1] for the integrals along a section: 8 points integrate
+# the smooth constant-curvature arcs to round-off for |theta| up to a few radians.
+_NODES, _WEIGHTS = np.polynomial.legendre.leggauss(8)
+_NODES, _WEIGHTS = 0.5 * (_NODES + 1.0), 0.5 * _WEIGHTS
 
 
-def parameter_vector(values: dict | None = None) -> np.ndarray:
+def parameter_vector(values: dict | None = None, rho_l: float = 0.0) -> np.ndarray:
     merged = {**DEFAULTS, **(values or {})}
-    return np.array([float(merged[k]) for k in PARAMS])
+    return np.array([*(float(merged[k]) for k in PARAMS), float(rho_l)])
 
 
 @hot
@@ -90,7 +98,68 @@ def terms(p, th1, th2, om1, om2):
         G2 = sg * l2 * m2 * (-s1 * p2 + c1 * q2)
     K1 = E * I / l1 * th1 + g * G1
     K2 = E * I / l2 * th2 + g * G2
+    if p[RHO_L] > 0.0:
+        d = distributed(p, th1, th2, om1, om2)
+        M11, M12, M22, C1, C2 = M11 + d[0], M12 + d[1], M22 + d[2], C1 + d[3], C2 + d[4]
+        K1, K2 = K1 + d[5], K2 + d[6]
     return M11, M12, M22, C1, C2, K1, K2
+
+
+@hot
+def _arc(phi):
+    """f = ((1 - cos phi)/phi, sin phi/phi), the unit arc's end, and its first two derivatives."""
+    a, b, da, db = kernels(phi)
+    return (phi * a, 1.0 - phi * b, 1.0 - a - phi * b, b - phi * a,
+            -da - b - phi * db, db - a - phi * da)
+
+
+@hot
+def distributed(p, th1, th2, om1, om2):
+    """The backbone's mass rho_l spread along both sections at constant curvature: its parts of
+    (M11, M12, M22, C1, C2, G1, G2). Each mass element dm at r(theta) adds dm r_i . r_j to M,
+    dm r_i . (r_11 om1^2 + 2 r_12 om1 om2 + r_22 om2^2) to C and -dm g_vec . r_i to the gravity
+    terms: Lagrange's equations of the element, integrated by Gauss-Legendre along each section.
+    A point at arc fraction s of section 1 is s l1 f(s th1); of section 2, P1 + R(th1) s l2 f(s th2)."""
+    l1, l2, g, rho = p[ModelParam.l1], p[ModelParam.l2], p[ModelParam.g], p[RHO_L]
+    mounting = int(p[ModelParam.mounting])
+    gx = -g if mounting == 2 else 0.0
+    gz = 0.0 if mounting == 2 else (g if mounting == 1 else -g)
+    s1, c1 = math.sin(th1), math.cos(th1)
+    _, _, dfx, dfz, ddfx, ddfz = _arc(th1)
+    M11 = M12 = M22 = C1 = C2 = G1 = G2 = 0.0
+    for k in range(_NODES.shape[0]):
+        sg, w = _NODES[k], _WEIGHTS[k]
+        # section 1: r_1 = s^2 l1 f'(s th1), r_11 = s^3 l1 f''(s th1)
+        _, _, bx, bz, cx, cz = _arc(sg * th1)
+        dm = rho * l1 * w
+        r1x, r1z = sg * sg * l1 * bx, sg * sg * l1 * bz
+        a1x, a1z = sg * sg * sg * l1 * cx, sg * sg * sg * l1 * cz
+        M11 += dm * (r1x * r1x + r1z * r1z)
+        C1 += dm * (r1x * a1x + r1z * a1z) * om1 * om1
+        G1 -= dm * (gx * r1x + gz * r1z)
+        # section 2: the local arc w(s) = s l2 f(s th2) turned by R(th1) and carried by P1
+        ax, az, bx, bz, cx, cz = _arc(sg * th2)
+        dm = rho * l2 * w
+        wx, wz = sg * l2 * ax, sg * l2 * az
+        vx, vz = sg * sg * l2 * bx, sg * sg * l2 * bz
+        ux, uz = sg * sg * sg * l2 * cx, sg * sg * sg * l2 * cz
+        Rw = (c1 * wx + s1 * wz, -s1 * wx + c1 * wz)
+        dRw = (-s1 * wx + c1 * wz, -c1 * wx - s1 * wz)
+        r1x, r1z = l1 * dfx + dRw[0], l1 * dfz + dRw[1]
+        r2x, r2z = c1 * vx + s1 * vz, -s1 * vx + c1 * vz
+        r11x, r11z = l1 * ddfx - Rw[0], l1 * ddfz - Rw[1]
+        r12x, r12z = -s1 * vx + c1 * vz, -c1 * vx - s1 * vz
+        r22x, r22z = c1 * ux + s1 * uz, -s1 * ux + c1 * uz
+        qx = r11x * om1 * om1 + 2.0 * r12x * om1 * om2 + r22x * om2 * om2
+        qz = r11z * om1 * om1 + 2.0 * r12z * om1 * om2 + r22z * om2 * om2
+        M11 += dm * (r1x * r1x + r1z * r1z)
+        M12 += dm * (r1x * r2x + r1z * r2z)
+        M22 += dm * (r2x * r2x + r2z * r2z)
+        C1 += dm * (r1x * qx + r1z * qz)
+        C2 += dm * (r2x * qx + r2z * qz)
+        G1 -= dm * (gx * r1x + gz * r1z)
+        G2 -= dm * (gx * r2x + gz * r2z)
+    return M11, M12, M22, C1, C2, G1, G2
 
 
 @hot

@@ -161,6 +161,8 @@ FIELDS: tuple[Field, ...] = (
     Field("plant", "segments", WHOLE, None, ROD_SEGMENTS, "rod: rigid segments N per section",
           ge=rod_variables.SEGMENT_RANGE[0], le=rod_variables.SEGMENT_RANGE[1]),
     Field("plant", "rho_l", NUMBER, "kg/m", ROD_RHO_L, "rod: backbone mass per length", gt=0),
+    Field("plant", "B_bt", NUMBER, "N.m2.s", 0.0, "Kelvin-Voigt bending damping of the backbone: b_i + B_bt/l_i on "
+          f"theta_i, B_bt/ds on each rod joint; default 0, on the rod {rod_variables.B_BT_DEFAULT:g}", ge=0),
     Field("plant", "fmu", FILE, None, "", "a plant FMU of your own (FMI 2.0 or 3.0) instead of crtube's; a relative "
           "path is the scenario's (campaign's) folder's; the fields above are then not taken"),
     Field("plant", "map", NAMES, None, {}, "with plant.fmu: the FMU's variable for each of crtube's signals "
@@ -169,6 +171,8 @@ FIELDS: tuple[Field, ...] = (
     *(Field("mismatch", k, NUMBER, "1", 1.0, "factor on plant." + " and plant.".join(names), gt=0)
       for k, names in MISMATCH_SCALES.items()),
     *(_plant_field("model", v) for v in variables.PLANT_PARAMETERS),
+    Field("model", "rho_l", NUMBER, "kg/m", 0.0, "backbone mass per length the design model spreads along each "
+          "section at constant curvature (0: the paper's lumped tip masses; docs/plant-model.md)", ge=0),
     Field(D, "sines", rows(("joint", "amplitude", "frequency", "phase"), 0), "-, N.m, Hz, rad", [],
           "sinusoidal torques amplitude sin(2 pi frequency t + phase) on a joint (1 or 2)"),
     Field(D, "steps", rows(("joint", "time", "amplitude"), 0), "-, s, N.m", [],
@@ -192,6 +196,8 @@ FIELDS: tuple[Field, ...] = (
           gt=0),
     Field(S, "interface", CHOICE, None, "ModelExchange", "the plant FMU's interface: RK4 in crtube, or its doStep",
           choices=INTERFACES),
+    Field(S, "integrator", CHOICE, None, "auto", "ModelExchange: crtube's step of the plant, rk4 or ros2 (L-stable "
+          "Rosenbrock, for stiff plants); auto: ros2 on the rod plant, rk4 otherwise", choices=("auto", "rk4", "ros2")),
     Field(S, "method", CHOICE, None, "fast", "fast: the compiled loop; fmpy: the same through fmpy; continuous: "
           "one ODE", choices=METHODS),
     Field(S, "seed", WHOLE, None, 0, "seed of the noise sources (a campaign derives each run's from its id)",
@@ -202,7 +208,7 @@ SECTIONS = ("reference", "controller", "plant", "mismatch", "model", "disturbanc
 # these hold every field, at its default unless given; the others only what was given
 RESOLVED = ("controller", "disturbances", "initial", "sim")
 # The plant section's fields that choose the plant rather than set the built-in one's parameters
-PLANT_CHOICE_KEYS = ("model", "segments", "rho_l", "fmu", "map", "parameters")
+PLANT_CHOICE_KEYS = ("model", "segments", "rho_l", "B_bt", "fmu", "map", "parameters")
 BY_SECTION = index(FIELDS)  # section -> name -> Field
 
 
@@ -474,15 +480,19 @@ class Scenario:
         """The given values of crtube's own plant's parameters (not plant.fmu, model, ...)."""
         return {k: v for k, v in self.plant.items() if k not in PLANT_CHOICE_KEYS}
 
-    def plant_parameters(self) -> dict:
-        p = {**nominal.DEFAULTS, **self._own_plant()}
+    def plant_parameters(self, defaults: dict = nominal.DEFAULTS) -> dict:
+        """The plant's physical parameters: ``defaults`` (the two-DoF plant's) under the given
+        values, scaled by mismatch.*; B_bt where it is given."""
+        p = {**defaults, **self._own_plant()}
+        if "B_bt" in self.plant:
+            p["B_bt"] = self.plant["B_bt"]
         for key, factor in self.mismatch.items():
             for name in MISMATCH_SCALES[key]:
                 p[name] = p[name] * factor
         return p
 
     def model_parameters(self) -> dict:
-        return {**nominal.DEFAULTS, **self._own_plant(), **self.model}
+        return {**nominal.DEFAULTS, **self._own_plant(), **{k: v for k, v in self.model.items() if k != "rho_l"}}
 
     def plant_fmu(self) -> plant_map.PlantFMU | None:
         """The plant FMU the loops run when it is not the built-in constant-curvature one: a user's
@@ -491,7 +501,10 @@ class Scenario:
         if self.plant.get("model", "cc") == "rod":
             n = int(self.plant.get("segments", ROD_SEGMENTS))
             path = loader.rod_fmu(n, cache_root() / "fmus")
-            values: dict[str, Any] = {**self.plant_parameters(), "rho_l": self.plant.get("rho_l", ROD_RHO_L),
+            # the rod's own defaults (the bench robot's disks and damping) where the scenario is silent
+            rod_defaults = rod_variables.parameter_defaults(n)
+            values: dict[str, Any] = {**self.plant_parameters(rod_defaults), "rho_l": self.plant.get("rho_l", ROD_RHO_L),
+                                      "B_bt": self.plant.get("B_bt", rod_defaults["B_bt"]),
                                       "theta1_start": self.initial["theta"][0],
                                       "theta2_start": self.initial["theta"][1]}
             if self.sim["interface"] == "CoSimulation":  # sim.substeps means what it means for the built-in plant
@@ -569,6 +582,8 @@ class Scenario:
         if c["params"]:
             raise ValueError("controller.params: a plug-in law's parameters; the controller FMU's own are "
                              "controller.fmu_parameters")
+        if self.model.get("rho_l"):
+            raise ValueError("model.rho_l: the controller FMU's design model is the lumped one; drop model.rho_l")
         ctl = self.controller_fmu()
         assert ctl is not None
         method = self.sim["method"]
@@ -577,7 +592,7 @@ class Scenario:
 
     def model_vector(self) -> np.ndarray:
         """The controller's nominal model parameters in the layout ``ModelParam``."""
-        return nominal.parameter_vector(self.model_parameters())
+        return nominal.parameter_vector(self.model_parameters(), self.model.get("rho_l", 0.0))
 
     def controller_vector(self, ref=None) -> np.ndarray:
         c = self.controller
