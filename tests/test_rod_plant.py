@@ -216,7 +216,8 @@ def test_bending_frequencies_converge_to_euler_bernoulli(rod):
     theory = np.array(BETA_L) ** 2 * math.sqrt(EI / (rho * L**4))
     errors = []
     for N in (2, 4, 8):
-        f = _frequencies(rod(N, {"g": 0.0, "m1": 0.0, "m2": 0.0, "l1": L / 2, "l2": L / 2}))
+        f = _frequencies(rod(N, {"g": 0.0, "m1": 0.0, "m2": 0.0, "J1": 0.0, "J2": 0.0, "B_bt": 0.0, "l1": L / 2,
+                                 "l2": L / 2}))
         errors.append(np.abs(f[:2] / theory - 1))
         print(f"N = {N}: {f[0] / 2 / np.pi:.4f} Hz, {f[1] / 2 / np.pi:.3f} Hz; relative errors {errors[-1]}")
     errors = np.array(errors)
@@ -243,7 +244,7 @@ def _bent_moving_state(N):
 
 @pytest.mark.parametrize("N", [1, 2, 5])
 def test_energy_is_conserved_unforced_undamped(rod, N):
-    r = rod(N, {"J1": 3.06e-7, "J2": 3.06e-7})
+    r = rod(N, {"J1": 3.06e-7, "J2": 3.06e-7, "B_bt": 0.0})
     drift = _energy_drift(r, _bent_moving_state(N))
     print(f"N = {N}: relative energy drift over 2 s {drift:.2e}")
     assert drift <= 1e-9
@@ -328,22 +329,23 @@ def test_model_exchange_and_cosimulation_agree_in_fmpy(rod_fmu, fmi_version):
     cs = simulate_fmu(str(path), fmi_type="CoSimulation", **kw)
     # ME's output has two rows at each input switch; the angles are continuous, so interpolate
     diff = max(np.abs(np.interp(cs["time"], me["time"], me[k]) - cs[k]).max() for k in ("theta1", "theta2"))
-    print(f"FMI {fmi_version}.0, N = 3: ME (CVode, rtol 1e-11) vs CS (RK4, default max_step): "
+    print(f"FMI {fmi_version}.0, N = 3: ME (CVode, rtol 1e-11) vs CS (ROS2, default max_step): "
           f"max |d theta| = {diff:.1e} rad")
     assert abs(me["theta1"][0] - 0.2) < 1e-15 and np.ptp(me["theta1"]) > 0.05
     assert diff < 1e-5
 
 
-def test_default_max_step_scales_with_the_stiffest_mode(rod):
-    """RK4's stability limit is |lambda| dt = 2.83 on the imaginary axis; the default keeps near 0.1."""
+def test_default_max_step_resolves_the_physical_modes(rod):
+    """The implicit step's default is set by the physical modes (the fifth at omega dt <= 0.1), while the stiffest
+    eigenvalue, far beyond any explicit method's reach at that step, is left to L-stability."""
     for N in (1, 5):
         r = rod(N)
-        h, n = 1e-7, r.nx
-        A = np.column_stack([(r.derivatives(e) - r.derivatives(-e)) / (2 * h) for e in h * np.eye(n)])
-        margin = np.abs(np.linalg.eigvals(A)).max() * R.default_max_step(N)
-        print(f"N = {N}: |lambda|_max * max_step = {margin:.2f}")
-        assert margin < 0.1
-        assert r.get("max_step") == [R.MAX_STEP_N2 / N**2]
+        lam = _eigenvalues(r)
+        w, _ = _lowest_modes(lam, 5)
+        print(f"N = {N}: omega_5 dt = {w[-1] * R.default_max_step(N):.3f}, |lambda|_max dt = "
+              f"{np.abs(lam).max() * R.default_max_step(N):.2f}")
+        assert w[-1] * R.default_max_step(N) <= 0.1
+        assert r.get("max_step") == [R.MAX_STEP]
 
 
 # ---- the FMI interface: bad input, FMU states, the build ---------------------------------------
@@ -462,3 +464,170 @@ def test_cli_builds_a_rod_fmu(tmp_path):
         bad = runner.invoke(cli, ["fmu", "build", "--out", str(tmp_path), *args])
         assert bad.exit_code == 2 and text in bad.output
 
+
+
+# ---- the bench robot: Kelvin-Voigt damping, disk inertia, the L-stable step ---------------------
+
+def _eigenvalues(r: Rod) -> np.ndarray:
+    h, n = 1e-7, r.nx
+    return np.linalg.eigvals(np.column_stack([(r.derivatives(e) - r.derivatives(-e)) / (2 * h) for e in h * np.eye(n)]))
+
+
+def _lowest_modes(lam: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Undamped frequency |lambda| [rad/s] and damping ratio of the ``count`` lowest oscillatory modes."""
+    osc = lam[lam.imag > 0]
+    osc = osc[np.argsort(np.abs(osc))][:count]
+    return np.abs(osc), -osc.real / np.abs(osc)
+
+
+def test_defaults_are_the_bench_robot():
+    """10 g end disks of radius 11.06 mm about a diameter, Till, Aloi & Rucker's B_bt."""
+    d = R.parameter_defaults()
+    assert d["J1"] == d["J2"] == R.J_DEFAULT == pytest.approx(R.DISK_MASS * R.DISK_RADIUS**2 / 4, rel=1e-3)
+    assert d["B_bt"] == 5e-4 and d["b1"] == d["b2"] == 0.0
+
+
+def test_modes_and_damping_ratios_converge_to_euler_bernoulli_with_kelvin_voigt(rod):
+    """A uniform cantilever (L = 0.6 m, m = J = g = 0) with Kelvin-Voigt damping: each mode of the
+    continuum has omega_n = (beta_n L)^2 sqrt(E I/(rho L^4)) and zeta_n = B_bt omega_n/(2 E I)."""
+    L, rho, B = 0.6, R.RHO_L_DEFAULT, R.B_BT_DEFAULT
+    omega = np.array(BETA_L) ** 2 * math.sqrt(EI / (rho * L**4))
+    zeta = B * omega / (2 * EI)
+    errors = []
+    for N in (5, 10, 20):
+        lam = _eigenvalues(rod(N, {"g": 0.0, "m1": 0.0, "m2": 0.0, "J1": 0.0, "J2": 0.0, "l1": L / 2, "l2": L / 2}))
+        w, z = _lowest_modes(lam, 2)
+        # D = (B_bt/EI) K joint by joint: every discrete mode is damped as Kelvin-Voigt says
+        np.testing.assert_allclose(z, B * w / (2 * EI), rtol=1e-6)
+        errors.append(np.concatenate([np.abs(w / omega - 1), np.abs(z / zeta - 1)]))
+        print(f"N = {N}: {w / 2 / np.pi} Hz, zeta {z}; relative errors (omega, zeta) {errors[-1]}")
+    errors = np.array(errors)
+    orders = np.log2(errors[:-1] / errors[1:])
+    print(f"Euler-Bernoulli with Kelvin-Voigt: {omega / 2 / np.pi} Hz, zeta {zeta}; observed orders {orders.tolist()}")
+    assert np.all((orders > 1.9) & (orders < 2.1)) and np.all(errors[-1] < 1e-3)
+
+
+@pytest.mark.parametrize("N", [2, 5])
+def test_energy_balance_with_damping(rod, N):
+    """E(t) + the work of the dampers = E(0), the dampers' power sum_j d_j qd_j^2 with
+    d_j = B_bt/ds_i (computed here from the parameters, not read from the FMU)."""
+    r = rod(N)
+    d = np.full(2 * N, R.B_BT_DEFAULT * N / 0.3)
+
+    def rhs(t, y):
+        r.fmu.setTime(t)
+        return np.append(r.derivatives(y[:-1]), np.sum(d * y[2 * N:-1] ** 2))
+
+    y0 = np.append(_bent_moving_state(N), 0.0)
+    sol = solve_ivp(rhs, (0.0, 2.0), y0, method="DOP853", rtol=1e-12, atol=1e-14, t_eval=np.linspace(0, 2.0, 101))
+    assert sol.success, sol.message
+    energy = np.array([r.outputs_at(y[:-1], "E_kin", "E_pot").sum() for y in sol.y.T])
+    balance = np.abs(energy + sol.y[-1] - energy[0]).max() / abs(energy[0])
+    print(f"N = {N}: E(2 s)/E(0) = {energy[-1] / energy[0]:.3e}; |E(t) + dissipated - E(0)|/E(0) <= {balance:.1e}")
+    assert energy[-1] < 0.5 * energy[0] and balance <= 1e-8  # the dampers took most of E(0)
+
+
+def _cs_run(rod, N, x0, T, max_step, tau=(0.1, -0.05)):
+    """The FMU's own doStep over T from the states x0, tau held; the states at T."""
+    r = rod(N, {**dict(zip(R.states(N), x0, strict=True)), "max_step": max_step}, interface="CoSimulation")
+    r.set(tau1=tau[0], tau2=tau[1])
+    t, steps = 0.0, 50
+    for k in range(steps):
+        r.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=T / steps)
+        t = (k + 1) * T / steps
+    return np.array(r.get(*R.states(N)))
+
+
+def _me_run(N, x0, T, dt, tau=(0.1, -0.05)):
+    """crtube's ModelExchange step (controller/stiff.py) on the rod FMU, open loop, likewise."""
+    from crtube.controller import engine, paper_case, plant, stiff
+    from crtube.controller.status import Stop
+    user = paper_case(1).with_overrides(['plant.model="rod"', f"plant.segments={N}"]).plant_fmu()
+    fmu, _, xs = plant.start_user(user, np.zeros(4))
+    xs[:] = x0
+    fmu.setReal([user.vr["tau1"], user.vr["tau2"]], list(tau))
+    lib = plant.library(user)
+    fns, comp, ws = lib.functions, lib.handle(fmu), engine.scratch(1, 0, len(xs), stiff.ROS2)
+    for k in range(round(T / dt)):
+        assert stiff.ros2(fns, comp, k * dt, dt, xs, ws) == Stop.completed
+    return xs.copy()
+
+
+def _bent_at_rest(N, theta=(0.5, -0.3)) -> np.ndarray:
+    """Each section bent at constant curvature, at rest: how a scenario starts the rod."""
+    return np.concatenate([np.full(N, theta[0] / N), np.full(N, theta[1] / N), np.zeros(2 * N)])
+
+
+def test_ros2_converges_at_second_order_in_both_interfaces(rod):
+    """The FMU's doStep (W: the spring-damper Jacobian) and crtube's ModelExchange step (W: the
+    finite-difference Jacobian) are both ROS2: each converges at order 2 to the same solution."""
+    N, T, x0 = 5, 0.1, _bent_moving_state(5)
+
+    def theta(x):  # what a loop measures: the sections' angles
+        return np.array([x[:N].sum(), x[N:2 * N].sum()])
+
+    ref = theta(_cs_run(rod, N, x0, T, 1e-6))
+    steps = (1e-4, 5e-5, 2.5e-5)
+    cs = [np.abs(theta(_cs_run(rod, N, x0, T, dt)) - ref).max() for dt in steps]
+    me = [np.abs(theta(_me_run(N, x0, T, dt)) - ref).max() for dt in steps]
+    gap = np.abs(theta(_me_run(N, x0, T, 2.5e-5)) - theta(_cs_run(rod, N, x0, T, 2.5e-5))).max()
+    for name, e in (("CoSimulation", cs), ("ModelExchange", me)):
+        orders = np.log2(np.array(e[:-1]) / e[1:])
+        print(f"{name}: theta errors at dt = {steps}: {np.array(e)}; observed orders {orders}")
+        assert np.all((orders > 1.8) & (orders < 2.3))
+    print(f"ModelExchange against CoSimulation at dt = 2.5e-5: {gap:.1e} rad")
+    assert gap < cs[-1] + me[-1]
+
+
+def test_damped_rod_at_n20_does_not_diverge_open_loop_at_the_default_step(rod):
+    """N = 20 with the default damping: its stiffest eigenvalue is -8.3e6 1/s, yet the default
+    co-simulation step settles even a start that shakes every joint (the stiffest modes hardest),
+    and crtube's ModelExchange step at h = 1e-3 follows it from a bent start at rest."""
+    N, T = 20, 2.0
+    lam = _eigenvalues(rod(N))
+    assert lam.real.min() < -8e6
+    shaken = _cs_run(rod, N, _bent_moving_state(N), T, R.default_max_step(N), tau=(0.1, 0.0))
+    x0 = _bent_at_rest(N)
+    cs = _cs_run(rod, N, x0, T, R.default_max_step(N), tau=(0.1, 0.0))
+    me = _me_run(N, x0, T, 1e-3, tau=(0.1, 0.0))
+    for name, x in (("CoSimulation, shaken start", shaken), ("CoSimulation", cs), ("ModelExchange", me)):
+        print(f"{name}: theta(2 s) = {x[:N].sum():.5f}, {x[N:2 * N].sum():.5f} rad; max |qd| {np.abs(x[2 * N:]).max():.3g}")
+        assert np.all(np.isfinite(x)) and np.abs(x[2 * N:]).max() < 1.0 and abs(x[:N].sum()) < 0.5
+    # theta swings by 0.8 rad; h = 1e-3 is a coarse step for modes 3 to 5 (omega h = 0.55 to 1.9)
+    gap = max(abs(cs[:N].sum() - me[:N].sum()), abs(cs[N:2 * N].sum() - me[N:2 * N].sum()))
+    print(f"ModelExchange (h = 1e-3) against CoSimulation (default max_step): |d theta| {gap:.1e} rad")
+    assert gap < 1e-2
+
+
+def test_rod_b_bt_is_a_damping_of_each_joints_curvature_rate(rod):
+    """B_bt/ds on each joint is N (B_bt/l_i): the same as b_i = B_bt/l_i shared over the section."""
+    N, B = 4, 7e-4
+    x = _bent_moving_state(N)
+    a = rod(N, {"B_bt": B, "l2": 0.25}).derivatives(x)
+    b = rod(N, {"B_bt": 0.0, "b1": B / 0.3, "b2": B / 0.25, "l2": 0.25}).derivatives(x)
+    np.testing.assert_allclose(a, b, rtol=1e-13, atol=0)
+
+
+def test_two_dof_plant_takes_b_bt_as_b_over_l():
+    """The paper's plant keeps b1 = b2 = B_bt = 0; B_bt adds B_bt/l_i to b_i, exactly."""
+    from crtube.fmu import instantiate, variables
+    from crtube.fmu.loader import set_values
+    assert variables.by_name("B_bt").start == 0.0
+
+    def derivatives(params):
+        fmu = instantiate("ModelExchange")
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        set_values(fmu, params)
+        fmu.exitInitializationMode()
+        fmu.enterContinuousTimeMode()
+        x, dx = np.array([0.3, -0.2, 1.5, -2.0]), np.zeros(4)
+        fmu.setContinuousStates(_ptr(x), 4)
+        fmu.getDerivatives(_ptr(dx), 4)
+        fmu.terminate()
+        fmu.freeInstance()
+        return dx
+
+    with_b_bt = derivatives({"B_bt": 6e-4, "l2": 0.25})
+    assert np.array_equal(with_b_bt, derivatives({"b1": 6e-4 / 0.3, "b2": 6e-4 / 0.25, "l2": 0.25}))
+    assert not np.array_equal(with_b_bt, derivatives({"l2": 0.25}))
