@@ -431,6 +431,8 @@ def start_values(scenario: Scenario) -> tuple[dict[str, float | int | bool], ref
     Refused with a ValueError naming the field: what the FMU cannot take (more step-ramp
     corners or multisine components than it has parameters for)."""
     c = scenario.controller
+    if scenario.model.get("rho_l"):
+        raise ValueError("model.rho_l: the controller FMU's design model is the lumped one; drop model.rho_l")
     values, ref = _reference_values(scenario.reference, scenario.base_dir)
     yr, dyr, ddyr = ref(0.0)
     theta, omega = scenario.initial["theta"], scenario.initial["omega"]

@@ -319,7 +319,7 @@ def test_convergence_campaign_reports_first_order_against_the_continuous_run(tmp
 
 def test_shipped_campaigns_expand():
     expected = {"paper": 18, "convergence": 7, "robustness/amplitude_frequency": 280, "robustness/mismatch": 200,
-                "robustness/noise_delay": 128, "robustness/actuator_limit": 48, "robustness/quick": 24, "fidelity": 60}
+                "robustness/noise_delay": 128, "robustness/actuator_limit": 48, "robustness/quick": 24, "fidelity": 24}
     shipped = sorted(p for p in (ROOT / "campaigns").rglob("*.toml"))
     assert {str(p.relative_to(ROOT / "campaigns").with_suffix("")) for p in shipped} == set(expected)
     for path in shipped:
@@ -328,13 +328,12 @@ def test_shipped_campaigns_expand():
 
 @pytest.mark.campaign
 def test_the_fidelity_campaign_finds_what_docs_rod_plant_md_says(tmp_path):
-    """The robust law holds the tube on the rod only at N = 1 (h <= 1e-4); from N = 5 on both laws
-    diverge within the first few control periods (docs/rod-plant.md, "The fidelity campaign")."""
+    """On the damped rod with its disks (N = 5, 10, 20) both laws at their defaults diverge within
+    three control periods, with either design model; the paper's law is refused at h = 1e-3
+    (docs/rod-plant.md, "The fidelity campaign")."""
     out = run(load(ROOT / "campaigns" / "fidelity.toml"), tmp_path / "out", workers=2)
     runs = out.runs
-    held = runs[runs.status == "ok"]
-    assert set(zip(held["controller.law"], held["plant.segments"], held["sim.h"], strict=True)) == {
-        ("robust", 1, 1e-5), ("robust", 1, 1e-4)}
-    assert (runs.status == "refused").sum() == 10
-    late = runs[(runs["plant.segments"] >= 5) & (runs.status == "diverged")]
-    assert len(late) == 30 and (late.t_reached <= 10 * late["sim.h"]).all()
+    refused = runs[runs.status == "refused"]
+    assert len(refused) == 6 and set(refused["controller.law"]) == {"proposed"} and set(refused["sim.h"]) == {1e-3}
+    diverged = runs[runs.status == "diverged"]
+    assert len(diverged) == 18 and (diverged.t_reached <= 3 * diverged["sim.h"] + 1e-12).all()
