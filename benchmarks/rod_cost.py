@@ -16,7 +16,7 @@ import argparse
 import time
 
 import numpy as np
-from crtube.controller import engine, paper_case, plant, stiff
+from crtube.controller import engine, fmu_session, paper_case, stiff
 from crtube.controller.status import Stop
 from crtube.fmu import loader
 from crtube.fmu import rod_variables as R
@@ -36,10 +36,10 @@ def co_simulation(segments: int | None, seconds: float, fmu_default: bool = Fals
         sc = sc.with_overrides([f"sim.substeps={round(H / R.default_max_step(segments or 1))}"])
     user = sc.plant_fmu()
     if user is None:
-        fmu = plant.start("CoSimulation", sc.plant_parameters(), np.array([0.4, -0.2, 0.0, 0.0]), H)
+        fmu = fmu_session.start("CoSimulation", sc.plant_parameters(), np.array([0.4, -0.2, 0.0, 0.0]), H)
         tau = loader.value_references()["tau1"]
     else:
-        fmu, _, _ = plant.start_user(user, np.array([0.4, -0.2, 0.0, 0.0]))
+        fmu, _, _ = fmu_session.start_user(user, np.array([0.4, -0.2, 0.0, 0.0]))
         tau = user.vr["tau1"]
     fmu.setReal([tau], [0.2])
     steps = round(seconds / H)
@@ -53,9 +53,9 @@ def model_exchange(segments: int, seconds: float) -> float:
     sc = scenario(segments).with_overrides(["sim.interface='ModelExchange'"])
     user = sc.plant_fmu()
     assert user is not None
-    fmu, _, xs = plant.start_user(user, np.array([0.4, -0.2, 0.0, 0.0]))
+    fmu, _, xs = fmu_session.start_user(user, np.array([0.4, -0.2, 0.0, 0.0]))
     fmu.setReal([user.vr["tau1"]], [0.2])
-    lib = plant.library(user)
+    lib = fmu_session.library(user)
     fns, comp, ws = lib.functions, lib.handle(fmu), engine.scratch(1, 0, len(xs), stiff.ROS2)
     stiff.ros2(fns, comp, 0.0, H, xs.copy(), ws)  # compile outside the clock
     steps = round(seconds / H)

@@ -109,7 +109,8 @@ def to_toml(sc: Scenario) -> str:
         elif section in ("plant", "mismatch"):
             _flat(lines, d[section], fields, {k: (f.default, "default") for k, f in fields.items()})
         elif section == "model":
-            _flat(lines, d[section], fields, {k: (model_default[k], f"as plant.{k}") for k in fields})
+            _flat(lines, d[section], fields, {k: (model_default[k], f"as plant.{k}") if k in model_default
+                                              else (f.default, "default") for k, f in fields.items()})
         elif section == "disturbances":
             components = d[section]["components"]
             _flat(lines, {k: v for k, v in d[section].items() if k != "components"}, fields, {})

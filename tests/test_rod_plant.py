@@ -540,13 +540,13 @@ def _cs_run(rod, N, x0, T, max_step, tau=(0.1, -0.05)):
 
 def _me_run(N, x0, T, dt, tau=(0.1, -0.05)):
     """crtube's ModelExchange step (controller/stiff.py) on the rod FMU, open loop, likewise."""
-    from crtube.controller import engine, paper_case, plant, stiff
+    from crtube.controller import engine, fmu_session, paper_case, stiff
     from crtube.controller.status import Stop
     user = paper_case(1).with_overrides(['plant.model="rod"', f"plant.segments={N}"]).plant_fmu()
-    fmu, _, xs = plant.start_user(user, np.zeros(4))
+    fmu, _, xs = fmu_session.start_user(user, np.zeros(4))
     xs[:] = x0
     fmu.setReal([user.vr["tau1"], user.vr["tau2"]], list(tau))
-    lib = plant.library(user)
+    lib = fmu_session.library(user)
     fns, comp, ws = lib.functions, lib.handle(fmu), engine.scratch(1, 0, len(xs), stiff.ROS2)
     for k in range(round(T / dt)):
         assert stiff.ros2(fns, comp, k * dt, dt, xs, ws) == Stop.completed

@@ -62,7 +62,9 @@ def test_plant_and_model_fields_are_the_fmus_parameter_table():
         assert list(fields) == [v.name for v in variables.PLANT_PARAMETERS]
         assert {k: f.unit for k, f in fields.items()} == {v.name: v.unit for v in variables.PLANT_PARAMETERS}
     own = {k: v for k, v in scenario.defaults_for("plant").items() if k not in scenario.PLANT_CHOICE_KEYS}
-    assert own == variables.parameter_defaults() == scenario.defaults_for("model")
+    model = {k: v for k, v in scenario.defaults_for("model").items() if k not in scenario.PLANT_CHOICE_KEYS}
+    assert own == variables.parameter_defaults() == model
+    assert scenario.defaults_for("model")["rho_l"] == 0.0  # the design model's own: the paper's lumped model
     assert scenario.MISMATCH_KEYS == tuple(scenario.BY_SECTION["mismatch"])
 
 

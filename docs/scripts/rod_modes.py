@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-from crtube.controller import nominal, paper_case, plant
+from crtube.controller import fmu_session, nominal, paper_case
 from crtube.fmu import rod_variables as R
 
 EI = 2.1e11 * 3.97e-12
@@ -29,8 +29,8 @@ class Linearised:
         sc = paper_case(1).with_overrides(['plant.model="rod"', f"plant.segments={segments}", *overrides])
         user = sc.plant_fmu()
         assert user is not None
-        self.fmu, _, _ = plant.start_user(user, np.zeros(4))
-        self.fns, self.comp, self.n = plant.library(user).functions, self.fmu.component, user.n_states
+        self.fmu, _, _ = fmu_session.start_user(user, np.zeros(4))
+        self.fns, self.comp, self.n = fmu_session.library(user).functions, self.fmu.component, user.n_states
         self.vr_tau = [user.vr["tau1"], user.vr["tau2"]]
         self.N = segments
         h = 1e-7
