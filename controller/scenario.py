@@ -157,7 +157,8 @@ FIELDS: tuple[Field, ...] = (
           "acceleration (docs/controller.md: why 300)", ge=0),
     *(_plant_field("plant", v) for v in variables.PLANT_PARAMETERS),
     Field("plant", "model", CHOICE, None, "cc", "crtube's own plant: constant curvature, or the backbone as a rod "
-          "of rigid segments (docs/rod-plant.md), whose parameters are the fields above and rho_l", choices=("cc", "rod")),
+          "of rigid segments (docs/rod-plant.md), whose parameters are the fields above and rho_l (a field left out "
+          "takes the rod's own default: its disks' J, B_bt)", choices=("cc", "rod")),
     Field("plant", "segments", WHOLE, None, ROD_SEGMENTS, "rod: rigid segments N per section",
           ge=rod_variables.SEGMENT_RANGE[0], le=rod_variables.SEGMENT_RANGE[1]),
     Field("plant", "rho_l", NUMBER, "kg/m", ROD_RHO_L, "rod: backbone mass per length", gt=0),
@@ -194,7 +195,7 @@ FIELDS: tuple[Field, ...] = (
           ge=1),
     Field(S, "record_every", NUMBER, "s", 1e-3, "period of the recorded time series, rounded to whole steps h",
           gt=0),
-    Field(S, "interface", CHOICE, None, "ModelExchange", "the plant FMU's interface: RK4 in crtube, or its doStep",
+    Field(S, "interface", CHOICE, None, "ModelExchange", "the plant FMU's interface: crtube's step (sim.integrator), or its doStep",
           choices=INTERFACES),
     Field(S, "integrator", CHOICE, None, "auto", "ModelExchange: crtube's step of the plant, rk4 or ros2 (L-stable "
           "Rosenbrock, for stiff plants); auto: ros2 on the rod plant, rk4 otherwise", choices=("auto", "rk4", "ros2")),
