@@ -26,6 +26,7 @@ class Status(StrEnum):
     failed = "failed"
     timeout = "timeout"
     refused = "refused"  # a campaign cell whose scenario validation refuses (kept by keep_refused)
+    infeasible = "infeasible"  # an optimal-control problem that no control satisfies (controller/optimal.py)
 
     @property
     def completed(self) -> bool:
