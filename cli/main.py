@@ -14,6 +14,7 @@ import click
 from .campaign_commands import campaign
 from .errors import BAD_INPUT, FAILED
 from .fmu_commands import fmu
+from .optimal_command import optimal_cmd
 from .scenario_command import scenario
 from .simulate_command import simulate_cmd
 
@@ -53,6 +54,7 @@ cli.add_command(fmu)
 cli.add_command(simulate_cmd)
 cli.add_command(campaign)
 cli.add_command(scenario)
+cli.add_command(optimal_cmd)
 
 
 def main() -> None:

@@ -129,7 +129,7 @@ def _guess(nodes: _Nodes, pv: np.ndarray, margin: float) -> tuple[np.ndarray, np
 
 def problem(scenario: Scenario | dict, *, h: float | None = None, substeps: int | None = None,
             margin: float = DEFAULT_MARGIN, hold: str = "sampled", duration: float | None = None,
-            timeout: float | None = None) -> tuple[Problem, _Nodes, str]:
+            timeout: float | None = None, compiled: bool | None = None) -> tuple[Problem, _Nodes, str]:
     """The optimal-control problem of a scenario (see ``optimal`` for the keywords), its nodes and
     which model its dynamics are."""
     from . import optimal_model
@@ -161,13 +161,13 @@ def problem(scenario: Scenario | dict, *, h: float | None = None, substeps: int 
     # the parameters are the compiled code's inputs, the mounting its structure: one library per mounting
     p = Problem(rhs, x0, h, n, 2, lower, upper, q=np.array([float(params[k]) for k in names]),
                 key=f"cc{mounting}", u_max=float(sc.disturbances["u_max"]), substeps=substeps, hold=hold,
-                guess_x=gx, guess_u=gu if hold == "continuous" else gu[:n], timeout=timeout)
+                guess_x=gx, guess_u=gu if hold == "continuous" else gu[:n], timeout=timeout, compiled=compiled, names=("θ1", "θ2", "ω1", "ω2"))
     return p, nodes, model
 
 
 def optimal(scenario: Scenario | dict, *, h: float | None = None, substeps: int | None = None,
             margin: float = DEFAULT_MARGIN, hold: str = "sampled", duration: float | None = None,
-            timeout: float | None = None) -> Result:
+            timeout: float | None = None, compiled: bool | None = None) -> Result:
     """The least-effort control of ``scenario`` that keeps its tube.
 
     ``h`` [s]: the control period (default ``sim.h``; 1e-3 s keeps a 10 s run to 10,000
@@ -176,13 +176,14 @@ def optimal(scenario: Scenario | dict, *, h: float | None = None, substeps: int 
     clear on each side; ``hold``: ``"sampled"`` (torque held over each period, what a digital
     controller can reach) or ``"continuous"`` (torque linear between nodes, converging to the
     continuous-time optimum); ``duration`` shortens the horizon; ``timeout`` [s] of solver wall
-    time. Disturbances and noise of the scenario are not part of the problem.
+    time; ``compiled``: whether the dynamics' derivatives run as compiled C (None: from 2,000
+    intervals on, or when compiled before; transcription.Problem). Disturbances and noise of the scenario are not part of the problem.
 
     Never raises for an infeasible or unsolved problem: the Result's status is ``infeasible``,
     ``failed`` or ``timeout`` with the solver's message. ImportError (naming the extra to install)
     without CasADi."""
     p, nodes, model = problem(scenario, h=h, substeps=substeps, margin=margin, hold=hold, duration=duration,
-                              timeout=timeout)
+                              timeout=timeout, compiled=compiled)
     sc = _scenario(scenario, duration)
     sol = solve(p)
     holding = holding_effort(sc, h=min(p.h, 1e-3))
@@ -278,16 +279,14 @@ def replay(result: Result) -> Result:
             return dx.copy()
 
         for k in range(n):
-            ua, ub = u_nodes[k], u_nodes[k + 1]
-            t0 = k * h
+            ua = u_nodes[k]
+            slope = np.zeros(2) if hold == "sampled" else (u_nodes[k + 1] - ua) / h  # the torque's, over the period
             for j in range(substeps):
-                def tau(tt, t_start=t0):
-                    return ua if hold == "sampled" else ua + (ub - ua) * ((tt - t_start) / h)
-                t = t0 + j * dt
-                k1 = rate(t, x, tau(t))
-                k2 = rate(t + dt / 2.0, x + (dt / 2.0) * k1, tau(t + dt / 2.0))
-                k3 = rate(t + dt / 2.0, x + (dt / 2.0) * k2, tau(t + dt / 2.0))
-                k4 = rate(t + dt, x + dt * k3, tau(t + dt))
+                t, tau = k * h + j * dt, j * dt  # tau: since the period's start
+                k1 = rate(t, x, ua + slope * tau)
+                k2 = rate(t + dt / 2.0, x + (dt / 2.0) * k1, ua + slope * (tau + dt / 2.0))
+                k3 = rate(t + dt / 2.0, x + (dt / 2.0) * k2, ua + slope * (tau + dt / 2.0))
+                k4 = rate(t + dt, x + dt * k3, ua + slope * (tau + dt))
                 x = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
             xs[k + 1] = x
         fmu.terminate()
@@ -309,8 +308,9 @@ def _double_p():
 
 def compare(scenario: Scenario | dict, optimum: Result, laws: Iterable[str] = BUILT_IN_LAWS) -> pd.DataFrame:
     """Each law's ∫uᵀu on the scenario (its own sim.h, the optimum's horizon) beside the optimum:
-    the ratio to it, and the effort above the holding effort, absolute and as a ratio of the
-    optimum's. A law the scenario refuses at its sim.h is a row with status ``refused``."""
+    the ratio to it, the effort above the holding effort and above the optimum. A law that leaves
+    the tube is not bound by the optimum (its row says tube_violated); one the scenario refuses at
+    its sim.h is a row with status ``refused``."""
     from .simulate import simulate
     sc = _scenario(scenario, float(optimum.series["t"].iloc[-1]) if len(optimum.series) else None)
     holding = optimum.metrics()["holding_int_u2"]
@@ -327,6 +327,5 @@ def compare(scenario: Scenario | dict, optimum: Result, laws: Iterable[str] = BU
     df = pd.DataFrame(rows)
     df["ratio"] = df["int_u2"] / best
     df["above_holding"] = df["int_u2"] - holding
-    above_best = best - holding
-    df["above_ratio"] = df["above_holding"] / above_best if above_best > 0 else math.nan
-    return df[["law", "status", "int_u2", "ratio", "above_holding", "above_ratio", "message"]]
+    df["above_optimum"] = df["int_u2"] - best
+    return df[["law", "status", "int_u2", "ratio", "above_holding", "above_optimum", "message"]]

@@ -42,6 +42,10 @@ COMPILE_FLAGS = ("-O1", "-fPIC", "-shared", "-ffp-contract=off")
 # Compiling takes some 15 s of CPU once per machine and structure; from this many intervals the
 # solve alone saves more than that
 COMPILE_FROM = 2000
+# The feasibility phase: bounds become the penalty SOFT_WEIGHT h Σ miss², and a least miss beyond
+# FEASIBILITY_TOL (in the state's units) means that no admissible control keeps them
+SOFT_WEIGHT = 1e8
+FEASIBILITY_TOL = 1e-6
 
 
 def casadi():
@@ -79,12 +83,16 @@ class Problem:
     guess_x: np.ndarray | None = None
     guess_u: np.ndarray | None = None
     tol: float = 1e-10
-    max_iter: int = 300
+    max_iter: int = 100  # the paper cases converge in about 20
+    names: tuple[str, ...] = ()  # of the state's components, for messages ("x1", ... when empty)
     timeout: float | None = None
 
     @property
     def nx(self) -> int:
         return len(self.x0)
+
+    def name(self, j: int) -> str:
+        return self.names[j] if j < len(self.names) else f"x{j + 1}"
 
     @property
     def controls(self) -> int:
@@ -197,11 +205,12 @@ def _block_indices(p: Problem) -> np.ndarray:
     return np.hstack([x_idx, u_idx, u_idx + p.nu])
 
 
-def _nlp_functions(ca, p: Problem, symbolic, step, step_jac, step_hess):
+def _nlp_functions(ca, p: Problem, symbolic, step, step_jac, step_hess, *, soft: float = 0.0):
     """The NLP's objective, constraints, constraint Jacobian and triangular Hessian of the
     Lagrangian, assembled from the interval functions mapped over the n intervals. The NLP's own
     constraints use the ``symbolic`` step, which CasADi can differentiate (it does, once, for the
-    multipliers it reports); the solver's Jacobian and Hessian use ``step_jac`` and ``step_hess``."""
+    multipliers it reports); the solver's Jacobian and Hessian use ``step_jac`` and ``step_hess``.
+    ``soft`` > 0: the node-state bounds become the penalty soft·h·Σ miss² (the feasibility phase)."""
     nx, nu, n, m = p.nx, p.nu, p.n, p.controls
     nw, ng = nx * (n + 1) + nu * m, nx * n
     w, q = ca.MX.sym("w", nw), ca.DM(p.q)
@@ -243,8 +252,18 @@ def _nlp_functions(ca, p: Problem, symbolic, step, step_jac, step_hess):
         cr = np.concatenate([ui, off])
         cc_ = np.concatenate([ui, off + nu])
         cv = np.concatenate([diag, np.full(len(off), p.h / 3.0)])
+    cv = lam_f * ca.DM(cv)
+    if soft > 0.0:
+        bounded = (np.isfinite(p.lower[1:]) | np.isfinite(p.upper[1:])).ravel()  # node 0 is fixed
+        sel = np.arange(nx, nx * (n + 1))[bounded]
+        xs = w[sel.tolist()]
+        lo, hi = ca.DM(p.lower[1:].ravel()[bounded]), ca.DM(p.upper[1:].ravel()[bounded])
+        f = f + soft * p.h * ca.sumsqr(ca.fmax(lo - xs, 0.0) + ca.fmax(xs - hi, 0.0))
+        outside = ca.if_else(xs < lo, 1.0, 0.0) + ca.if_else(xs > hi, 1.0, 0.0)
+        cr, cc_ = np.concatenate([cr, sel]), np.concatenate([cc_, sel])
+        cv = ca.vertcat(cv, lam_f * 2.0 * soft * p.h * outside)
     hsp, hgather = _assembly(ca, np.concatenate([hr, cr]), np.concatenate([hc, cc_]), (nw, nw))
-    hvals.append(lam_f * ca.DM(cv))
+    hvals.append(cv)
     hess = ca.MX(hsp, ca.mtimes(hgather, ca.vertcat(*hvals)))
     empty = ca.MX.sym("p", 0)
     return ({"x": w, "f": f, "g": g},
@@ -259,12 +278,12 @@ def _refusal(p: Problem) -> str:
     for j in range(p.nx):
         if not lo[j] <= p.x0[j] <= hi[j]:
             miss = lo[j] - p.x0[j] if p.x0[j] < lo[j] else p.x0[j] - hi[j]
-            return (f"the initial state's component {j + 1} = {p.x0[j]:.6g} is outside its bounds "
+            return (f"the initial state {p.name(j)}(0) = {p.x0[j]:.6g} is outside its bounds "
                     f"[{lo[j]:.6g}, {hi[j]:.6g}] by {miss:.3g}")
     bad = np.argwhere(p.lower > p.upper)
     if len(bad):
         k, j = bad[0]
-        return f"the bounds on state component {j + 1} are empty at node {k} (t = {k * p.h:.6g} s)"
+        return f"the bounds on {p.name(j)} are empty at t = {k * p.h:.6g} s"
     return ""
 
 
@@ -285,35 +304,61 @@ def solve(p: Problem) -> Solution:
         functions, code = _compiled(ca, symbolic, f"{p.key}_{p.hold}_{p.substeps}",
                                     p.compiled or p.n >= COMPILE_FROM)
     prepared = time.perf_counter()
-    nlp, derivatives = _nlp_functions(ca, p, symbolic[0], *functions)
+    gx = np.zeros((n + 1, nx)) if p.guess_x is None else np.clip(p.guess_x, p.lower, p.upper)
+    gx[0] = p.x0
+    gu = np.zeros((m, nu)) if p.guess_u is None else np.clip(p.guess_u, -p.u_max, p.u_max)
+    w0 = np.concatenate([gx.ravel(), gu.ravel()])
+    ret, iters, wv, defect = _run(ca, p, symbolic[0], functions, w0, 0.0)
+    status, message = _STATUS.get(ret, "failed"), f"IPOPT: {ret} after {iters} iterations"
+    if status == "failed":
+        status, message, wv = _feasibility(ca, p, symbolic[0], functions, w0, ret, iters, wv)
+    x = wv[:nx * (n + 1)].reshape(n + 1, nx)
+    u = wv[nx * (n + 1):].reshape(m, nu)
+    wall, cpu = time.perf_counter() - started, time.process_time() - cpu0
+    info = {"solver": "ipopt", "return_status": ret, "iterations": iters, "wall_time": wall, "cpu_time": cpu,
+            "prepare_time": prepared - started, "code": code, "intervals": n, "max_defect": defect}
+    return Solution(status, message, x, u, cost_of(u, p.h, p.hold), info)
+
+
+def _run(ca, p: Problem, symbolic, functions, w0: np.ndarray, soft: float) -> tuple[str, int, np.ndarray, float]:
+    """One IPOPT solve from w0: its return status, iterations, solution and largest defect."""
+    step, step_jac, step_hess = functions
+    nlp, derivatives = _nlp_functions(ca, p, symbolic, step, step_jac, step_hess, soft=soft)
     opts: dict[str, Any] = {**derivatives, "ipopt.tol": p.tol, "ipopt.max_iter": p.max_iter,
                             "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
                             # iterates stay strictly inside the bounds: the tube is kept, not relaxed by 1e-8
                             "ipopt.bound_relax_factor": 0.0, "ipopt.mu_strategy": "adaptive",
                             # the multipliers of p would differentiate the whole NLP once more; there is no p
-                            "calc_lam_p": False, "calc_lam_x": False}
+                            "calc_lam_p": False}
     if p.timeout is not None:
         opts["ipopt.max_wall_time"] = float(p.timeout)
     solver = ca.nlpsol("optimal", "ipopt", nlp, opts)
-    lo, hi = p.lower.copy(), p.upper.copy()
+    free = soft > 0.0  # the feasibility phase: the penalty replaces the bounds
+    lo = np.full_like(p.lower, -np.inf) if free else p.lower.copy()
+    hi = np.full_like(p.upper, np.inf) if free else p.upper.copy()
     lo[0] = hi[0] = p.x0
-    umax = np.full((m, nu), p.u_max)
+    umax = np.full((p.controls, p.nu), p.u_max)
     # w = [vec X, vec U]: node by node, then control by control
     lbw = np.concatenate([lo.ravel(), (-umax).ravel()])
     ubw = np.concatenate([hi.ravel(), umax.ravel()])
-    gx = np.zeros((n + 1, nx)) if p.guess_x is None else np.clip(p.guess_x, lo, hi)
-    gx[0] = p.x0
-    gu = np.zeros((m, nu)) if p.guess_u is None else np.clip(p.guess_u, -p.u_max, p.u_max)
-    sol = solver(x0=np.concatenate([gx.ravel(), gu.ravel()]), lbx=lbw, ubx=ubw, lbg=0.0, ubg=0.0)
+    sol = solver(x0=w0, lbx=lbw, ubx=ubw, lbg=0.0, ubg=0.0)
     stats = solver.stats()
-    wall, cpu = time.perf_counter() - started, time.process_time() - cpu0
-    wv = np.asarray(sol["x"]).ravel()
-    x = wv[:nx * (n + 1)].reshape(n + 1, nx)
-    u = wv[nx * (n + 1):].reshape(m, nu)
-    ret = str(stats.get("return_status", "unknown"))
-    iters = int(stats.get("iter_count", -1))
-    info = {"solver": "ipopt", "return_status": ret, "iterations": iters, "wall_time": wall, "cpu_time": cpu,
-            "prepare_time": prepared - started, "code": code, "intervals": n,
-            "max_defect": float(np.max(np.abs(np.asarray(sol["g"])))) if n else 0.0}
-    return Solution(_STATUS.get(ret, "failed"), f"IPOPT: {ret} after {iters} iterations", x, u,
-                    cost_of(u, p.h, p.hold), info)
+    defect = float(np.max(np.abs(np.asarray(sol["g"])))) if p.n else 0.0
+    return (str(stats.get("return_status", "unknown")), int(stats.get("iter_count", -1)),
+            np.asarray(sol["x"]).ravel(), defect)
+
+
+def _feasibility(ca, p: Problem, symbolic, functions, w0, ret: str, iters: int, wv) -> tuple[str, str, np.ndarray]:
+    """After a failed solve, the feasibility phase: the bounds on the node states become a steep
+    penalty (so every control is admissible), and the least miss says whether any control with
+    |u| <= u_max keeps them. A miss beyond FEASIBILITY_TOL is ``infeasible``, naming where and by
+    how much; otherwise the problem stays ``failed`` with IPOPT's status."""
+    soft_ret, _, ws, _ = _run(ca, p, symbolic, functions, w0, SOFT_WEIGHT)
+    x = ws[:p.nx * (p.n + 1)].reshape(p.n + 1, p.nx)
+    miss = np.maximum(np.maximum(p.lower - x, x - p.upper), 0.0)
+    k, j = (int(i) for i in np.unravel_index(int(np.argmax(miss)), miss.shape))
+    if _STATUS.get(soft_ret) == "ok" and miss[k, j] > FEASIBILITY_TOL:
+        return "infeasible", (f"no control with |u| <= {p.u_max:g} keeps the bounds: the closest trajectory misses "
+                              f"those on {p.name(j)} by {miss[k, j]:.3g} at t = {k * p.h:.6g} s "
+                              f"(IPOPT: {ret} after {iters} iterations; feasibility phase: {soft_ret})"), ws
+    return "failed", f"IPOPT: {ret} after {iters} iterations (feasibility phase: {soft_ret})", wv
