@@ -13,6 +13,7 @@ record columns of ``simulate`` (one row per node), so ``Result.plot`` and the re
 
 from __future__ import annotations
 
+import ctypes
 import math
 from collections.abc import Iterable
 
@@ -35,6 +36,7 @@ MAX_INTERVALS = 200_000    # the NLP's size grows with them (about 1 kB of solve
 METHOD = "optimal"         # Result.method of an optimum
 PLANT, DESIGN_MODEL = "plant", "design model"
 BUILT_IN_LAWS = tuple(law.LAWS)
+_DOUBLE_P = ctypes.POINTER(ctypes.c_double)
 
 
 def _scenario(scenario: Scenario | dict, duration: float | None) -> Scenario:
@@ -192,17 +194,16 @@ def optimal(scenario: Scenario | dict, *, h: float | None = None, substeps: int 
     return _result(sc, nodes, sol, info, holding)
 
 
-def _controls_at_nodes(u: np.ndarray, n: int, hold: str) -> np.ndarray:
+def _controls_at_nodes(u: np.ndarray, hold: str) -> np.ndarray:
     """u at each node: a sampled optimum's last torque is held on at t_n (as a loop's last sample)."""
     return np.vstack([u, u[-1:]]) if hold == "sampled" else u
 
 
 def _result(sc: Scenario, nodes: _Nodes, sol: Solution, info: dict, holding: float) -> Result:
-    n = len(nodes.t) - 1
     if sol.status != "ok":
         m = {**metrics.not_reached(), "holding_int_u2": holding}
         return Result(pd.DataFrame(columns=record_columns(0)), Status(sol.status), sol.message, sc, m, METHOD, info)
-    u = _controls_at_nodes(sol.u, n, info["hold"])
+    u = _controls_at_nodes(sol.u, info["hold"])
     series, m = _series(sc, nodes, sol.x, u, info["h"])
     m["int_u2"] = sol.cost if np.isfinite(sol.cost) else m["int_u2"]
     m["holding_int_u2"] = holding
@@ -274,8 +275,8 @@ def replay(result: Result) -> Result:
         def rate(t, y, tau):
             fmu.setReal(refs, [float(tau[0]), float(tau[1])])
             fmu.setTime(t)
-            fmu.setContinuousStates(np.ascontiguousarray(y).ctypes.data_as(_double_p()), 4)
-            fmu.getDerivatives(dx.ctypes.data_as(_double_p()), 4)
+            fmu.setContinuousStates(np.ascontiguousarray(y).ctypes.data_as(_DOUBLE_P), 4)
+            fmu.getDerivatives(dx.ctypes.data_as(_DOUBLE_P), 4)
             return dx.copy()
 
         for k in range(n):
@@ -299,11 +300,6 @@ def replay(result: Result) -> Result:
     status = Status.tube_violated if m["tube_violations"] else Status.ok
     message = f"replayed through the plant FMU: {m['tube_violations']} nodes outside the tube"
     return Result(series, status, message, sc, m, "replay", dict(s))
-
-
-def _double_p():
-    import ctypes
-    return ctypes.POINTER(ctypes.c_double)
 
 
 def compare(scenario: Scenario | dict, optimum: Result, laws: Iterable[str] = BUILT_IN_LAWS) -> pd.DataFrame:

@@ -10,6 +10,9 @@ whichever path met it:
   limit (a co-simulation FMU's Discard says its own state did)          -> ``diverged``
 - the run's time budget ran out                                         -> ``timeout``
 - the loop completed: ``tube_violated`` if any step left the tube, else ``ok``
+
+An optimal-control problem (controller/optimal.py) that no admissible control satisfies is
+``infeasible``.
 """
 
 from __future__ import annotations
