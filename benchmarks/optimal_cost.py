@@ -7,7 +7,9 @@ grows with the horizon (2.5, 5, 10 s at h = 1e-3) and with 1/h (h = 2e-3, 5e-4 o
 as a ratio to the baseline and as the exponent p of cost ∝ size^p, and the three paper cases over
 their 10 s at h = 1e-3. Every figure is wall time with the process's CPU time beside it (on a
 busy machine the CPU time is what the solve costs); compiling the interval derivatives (once per
-machine, cached) is done before the first timing. --quick stops at 2.5 s and h = 1e-3.
+machine and structure, cached) is done before the timings. Periods are integrated by RK4 steps of
+at most 1 ms, so h = 2 ms has two per period: the work is that of the RK4 steps, N·substeps.
+--quick stops at 2.5 s and h = 1e-3.
 """
 
 import argparse
@@ -49,6 +51,7 @@ def main() -> None:
         print(line(f"horizon {duration:g} s", solve(1, 1e-3, duration), base))
     if not a.quick:
         for h in (2e-3, 5e-4):
+            solve(1, h, 0.05)  # h = 2 ms takes two RK4 steps per period: another library to compile first
             print(line(f"h = {h:g} s over 1 s", solve(1, h, 1.0), base))
         for case in a.cases:
             print(line(f"paper case {case}, 10 s, 1e-3", solve(case, 1e-3, 10.0), base))

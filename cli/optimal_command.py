@@ -9,8 +9,8 @@ from pathlib import Path
 
 import click
 
-from . import scenario_args
 from .errors import BAD_INPUT, reported_errors, writable_file
+from .scenario_args import TableChoice, resolve, scenario_source
 
 
 def _json_safe(v):
@@ -22,15 +22,18 @@ def _json_safe(v):
     return None if isinstance(v, float) and not math.isfinite(v) else v
 
 
+def _holds():
+    from crtube.controller.transcription import HOLDS
+    return HOLDS
+
+
 @click.command("optimal")
-@click.argument("scenario_file", required=False, type=click.Path(dir_okay=False, path_type=Path))
-@click.option("--case", type=click.Choice(["paper1", "paper2", "paper3"]), help="One of the paper's cases.")
-@scenario_args.overrides
+@scenario_source()
 @click.option("--h", "h", type=float, help="Control period of the optimum [s] (default sim.h; 1e-3 for a 10 s run).")
 @click.option("--substeps", type=int, help="RK4 steps per period (default: steps of at most 1 ms).")
 @click.option("--margin", type=float, default=0.01, show_default=True,
               help="Fraction of the tube's width kept clear on each side.")
-@click.option("--hold", type=click.Choice(["sampled", "continuous"]), default="sampled", show_default=True,
+@click.option("--hold", type=TableChoice(_holds), default="sampled", show_default=True,
               help="sampled: torque held over each period; continuous: linear between nodes.")
 @click.option("--duration", type=float, help="Shorten the horizon [s].")
 @click.option("--timeout", type=float, help="Solver wall-time budget [s].")
@@ -40,8 +43,8 @@ def _json_safe(v):
 @click.option("--json", "json_out", help="Write the cost, efforts and solver figures as JSON to this file, or -.")
 def optimal_cmd(scenario_file, case, law_name, settings, h, substeps, margin, hold, duration, timeout, compare, out,
                 plot, json_out):
-    """Solve min ∫uᵀu dt inside the tube. Exit 0 solved, 1 infeasible or not solved, 2 bad input."""
-    from crtube.controller import Scenario, paper_case
+    """The least-effort control inside the tube (crtube.controller.optimal.optimal) of a scenario FILE
+    or --case: min ∫uᵀu dt. Exit 0 solved, 1 infeasible or not solved, 2 bad input."""
     with reported_errors():
         try:
             from crtube.controller import optimal as opt
@@ -50,13 +53,10 @@ def optimal_cmd(scenario_file, case, law_name, settings, h, substeps, margin, ho
         except ImportError as exc:
             click.echo(f"crtube: error: {exc}", err=True)
             sys.exit(BAD_INPUT)
-        if bool(scenario_file) == bool(case):
-            raise ValueError("give either a scenario file or --case")
-        sc = Scenario.load(scenario_file) if scenario_file else paper_case(int(case[-1]))
         for option, target in (("--out", out), ("--plot", plot),
                                ("--json", None if json_out in (None, "-") else Path(json_out))):
             writable_file(option, target)
-        sc = scenario_args.apply(sc, law_name, settings)
+        sc = resolve(scenario_file, case, law_name, settings)
         result = opt.optimal(sc, h=h, substeps=substeps, margin=margin, hold=hold, duration=duration, timeout=timeout)
         if out and result.success:
             result.to_parquet(out)

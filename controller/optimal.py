@@ -21,8 +21,7 @@ import numpy as np
 import pandas as pd
 
 from . import law, metrics, nominal, references
-from .engine import record_columns
-from .layouts import ModelParam, Monitor
+from .layouts import ModelParam, Monitor, record_columns
 from .result import Result
 from .scenario import Scenario
 from .status import Status
@@ -245,17 +244,21 @@ def _series(sc: Scenario, nodes: _Nodes, x: np.ndarray, u: np.ndarray, h: float)
     return df, metrics.finalize(acc, h, t_end, nodes.e0)
 
 
-def replay(result: Result) -> Result:
-    """Run an optimum's torques open loop through the plant FMU (ModelExchange, the same RK4
-    sub-steps as the problem, the torque at each stage time as the hold gives it) and measure
-    the run as ``simulate`` would: its trajectory, margins and ∫uᵀu, to check the optimum."""
+def replay(result: Result, *, substeps: int | None = None) -> Result:
+    """Run an optimum's torques open loop through the plant FMU (ModelExchange, RK4 with the
+    problem's sub-steps unless ``substeps`` says otherwise, the torque at each stage time as the
+    hold gives it) and measure the run as ``simulate`` would: its trajectory, margins and ∫uᵀu.
+    With the problem's sub-steps it checks the transcription; with more, its integration error."""
     from crtube.fmu import loader
     sc, s = result.scenario, result.solver
     if sc.plant_fmu() is not None:
         raise ValueError("plant: replay runs crtube's built-in constant-curvature plant only")
     if not result.status.completed:
         raise ValueError(f"result: a {result.status} optimum has no trajectory to replay")
-    h, substeps, hold = float(s["h"]), int(s["substeps"]), s["hold"]
+    h, hold = float(s["h"]), s["hold"]
+    substeps = int(s["substeps"] if substeps is None else substeps)
+    if substeps < 1:
+        raise ValueError(f"substeps: {substeps!r} must be >= 1")
     u_nodes = result.series[["u1", "u2"]].to_numpy()
     n = len(u_nodes) - 1
     vr = loader.value_references()
@@ -299,7 +302,7 @@ def replay(result: Result) -> Result:
     m["int_u2"] = cost_of(controls, h, hold)
     status = Status.tube_violated if m["tube_violations"] else Status.ok
     message = f"replayed through the plant FMU: {m['tube_violations']} nodes outside the tube"
-    return Result(series, status, message, sc, m, "replay", dict(s))
+    return Result(series, status, message, sc, m, "replay", {**s, "substeps": substeps})
 
 
 def compare(scenario: Scenario | dict, optimum: Result, laws: Iterable[str] = BUILT_IN_LAWS) -> pd.DataFrame:

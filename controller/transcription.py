@@ -19,7 +19,6 @@ virtual machine.
 
 from __future__ import annotations
 
-import hashlib
 import os
 import subprocess
 import tempfile
@@ -30,6 +29,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from crtube.fmu.atomic_write import replacing
+from crtube.fmu.build import BuildError, find_compiler
+from crtube.fmu.checksum import sha256
 
 from .jit import cache_root
 
@@ -160,20 +162,18 @@ def _compiled(ca, functions: list, tag: str, compile_new: bool) -> tuple[list, s
         gen.add(f)
     with tempfile.TemporaryDirectory() as tmp:
         src = Path(gen.generate(tmp + os.sep))
-        code = src.read_bytes()
-        digest = hashlib.sha256(code + " ".join(COMPILE_FLAGS).encode()).hexdigest()[:20]
+        digest = sha256(src.read_bytes() + " ".join(COMPILE_FLAGS).encode())[:20]
         lib = cache_root() / "optimal" / f"{tag}_{digest}.so"
         if not lib.is_file():
             if not compile_new:
                 return functions, "uncompiled (not worth compiling for this size)"
-            from crtube.fmu.build import BuildError, find_compiler
             try:
                 cc = find_compiler()
                 lib.parent.mkdir(parents=True, exist_ok=True)
-                part = lib.with_suffix(f".{os.getpid()}.part")
-                subprocess.run([*cc, *COMPILE_FLAGS, str(src), "-o", str(part), "-lm"], check=True,
-                               capture_output=True, timeout=900)
-                part.replace(lib)  # atomic: a concurrent process sees the whole library or none
+                # a concurrent process sees the whole library or none
+                with replacing(lib) as part:
+                    subprocess.run([*cc, *COMPILE_FLAGS, str(src), "-o", str(part), "-lm"], check=True,
+                                   capture_output=True, timeout=900)
             except (BuildError, OSError, subprocess.SubprocessError) as exc:
                 return functions, f"uncompiled ({type(exc).__name__})"
     return [ca.external(f.name(), str(lib)) for f in functions], "compiled"

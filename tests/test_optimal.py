@@ -17,7 +17,7 @@ ca = pytest.importorskip("casadi")
 from crtube.cli.main import cli
 from crtube.controller import Result, nominal, optimal_model, paper_case
 from crtube.controller import transcription as tr
-from crtube.controller.engine import record_columns
+from crtube.controller.layouts import record_columns
 from crtube.controller.optimal import compare, holding_effort, optimal, replay
 
 SHORT = 0.3  # [s]: the paper cases' transient and some tracking, in a few seconds of solving
