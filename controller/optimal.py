@@ -31,7 +31,7 @@ __all__ = ["DEFAULT_MARGIN", "compare", "holding_effort", "optimal", "replay"]
 
 DEFAULT_MARGIN = 0.01      # of the tube's width Δb on each side: the optimum keeps ε in [0.01, 0.99]
 MAX_SUBSTEP = 1e-3         # [s]: RK4 steps of at most this inside each interval (docs/optimality.md)
-MAX_INTERVALS = 200_000    # the NLP's size grows with them (about 1 kB of solver memory each)
+MAX_INTERVALS = 200_000    # the NLP's memory and time grow with them: 20 times the paper cases' 10,000
 METHOD = "optimal"         # Result.method of an optimum
 PLANT, DESIGN_MODEL = "plant", "design model"
 BUILT_IN_LAWS = tuple(law.LAWS)
@@ -162,7 +162,8 @@ def problem(scenario: Scenario | dict, *, h: float | None = None, substeps: int 
     # the parameters are the compiled code's inputs, the mounting its structure: one library per mounting
     p = Problem(rhs, x0, h, n, 2, lower, upper, q=np.array([float(params[k]) for k in names]),
                 key=f"cc{mounting}", u_max=float(sc.disturbances["u_max"]), substeps=substeps, hold=hold,
-                guess_x=gx, guess_u=gu if hold == "continuous" else gu[:n], timeout=timeout, compiled=compiled, names=("θ1", "θ2", "ω1", "ω2"))
+                guess_x=gx, guess_u=gu if hold == "continuous" else gu[:n], timeout=timeout, compiled=compiled,
+                names=("θ1", "θ2", "ω1", "ω2"))
     return p, nodes, model
 
 
@@ -173,12 +174,13 @@ def optimal(scenario: Scenario | dict, *, h: float | None = None, substeps: int 
 
     ``h`` [s]: the control period (default ``sim.h``; 1e-3 s keeps a 10 s run to 10,000
     intervals); ``substeps``: RK4 steps per period (default: enough for steps of at most
-    0.25 ms, and at least ``sim.substeps``); ``margin``: the fraction of the tube's width kept
+    1 ms, and at least ``sim.substeps``); ``margin``: the fraction of the tube's width kept
     clear on each side; ``hold``: ``"sampled"`` (torque held over each period, what a digital
     controller can reach) or ``"continuous"`` (torque linear between nodes, converging to the
     continuous-time optimum); ``duration`` shortens the horizon; ``timeout`` [s] of solver wall
-    time; ``compiled``: whether the dynamics' derivatives run as compiled C (None: from 2,000
-    intervals on, or when compiled before; transcription.Problem). Disturbances and noise of the scenario are not part of the problem.
+    time; ``compiled``: whether the dynamics' derivatives run as compiled C (None: from 3,000
+    intervals on, or when compiled before; transcription.Problem). Disturbances and noise of the
+    scenario are not part of the problem.
 
     Never raises for an infeasible or unsolved problem: the Result's status is ``infeasible``,
     ``failed`` or ``timeout`` with the solver's message. ImportError (naming the extra to install)

@@ -41,9 +41,9 @@ INSTALL_HINT = "pip install 'crtube[optimal]'"
 _STATUS = {"Solve_Succeeded": "ok", "Solved_To_Acceptable_Level": "ok", "Infeasible_Problem_Detected": "infeasible",
            "Maximum_CpuTime_Exceeded": "timeout", "Maximum_WallTime_Exceeded": "timeout"}
 COMPILE_FLAGS = ("-O1", "-fPIC", "-shared", "-ffp-contract=off")
-# Compiling takes some 15 s of CPU once per machine and structure; from this many intervals the
-# solve alone saves more than that
-COMPILE_FROM = 2000
+# Compiling takes some 20 s of CPU once per machine and structure (one RK4 step per period), and
+# saves some 7 ms of CPU per interval and solve: from this many intervals the first solve pays it back
+COMPILE_FROM = 3000
 # The feasibility phase: bounds become the penalty SOFT_WEIGHT h Σ miss², and a least miss beyond
 # FEASIBILITY_TOL (in the state's units) means that no admissible control keeps them
 SOFT_WEIGHT = 1e8
