@@ -215,7 +215,7 @@ def test_metrics_of_a_run_marked_not_completed_stay_out_of_the_mean(copy):
     for _, pt in pts.iterrows():
         assert pt["mean"] == pytest.approx(kept[(pt["controller.law"], pt["controller.Tp"])])
     assert r.counts == {"ok": r.counts["ok"], "tube_violated": r.counts["tube_violated"], "diverged": 4,
-                        "failed": 0, "timeout": 0, "refused": 0}
+                        "failed": 0, "timeout": 0, "refused": 0, "infeasible": 0}
 
 
 # ---- axes and labels -----------------------------------------------------------------------------
