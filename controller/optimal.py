@@ -51,6 +51,9 @@ def dynamics_parameters(sc: Scenario) -> tuple[dict, str]:
     the plant is another FMU (plant.fmu, the rod), whose equations CasADi cannot differentiate."""
     if sc.plant_fmu() is None:
         return sc.plant_parameters(), PLANT
+    if sc.model.get("rho_l", 0.0):
+        raise ValueError(f"model.rho_l: {sc.model['rho_l']!r}: the optimum's dynamics are the lumped constant-curvature "
+                         "model; a design model with the backbone's distributed mass is not among them")
     return sc.model_parameters(), DESIGN_MODEL
 
 
