@@ -10,7 +10,7 @@ The loop is cached on disk (crtube.controller.jit), so a new process does not co
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -31,7 +31,7 @@ from .layouts import (
 from .scenario import Scenario
 from .status import DIVERGENCE_LIMIT, Stop
 
-__all__ = ["Prepared", "Scratch", "loop", "record_columns"]
+__all__ = ["ControlLaw", "PlantInstance", "Prepared", "Schedule", "Scratch", "loop", "record_columns"]
 
 FMI_DISCARD = 2
 N_DISTURBANCES = 4  # d1, d2, F_tip_x, F_tip_z
@@ -64,6 +64,9 @@ class Prepared:
         self.e0 = sc.initial_error(self.ref)
         self.interface = sim["interface"]
 
+    def schedule(self, budget: float) -> Schedule:
+        return Schedule(self.n_steps, self.h, self.substeps, self.rec_every, budget)
+
     def judge(self) -> Judge:
         """A fresh metrics accumulator with what it judges against."""
         t_end = self.n_steps * self.h
@@ -86,6 +89,34 @@ class Judge(NamedTuple):
     band: float
     e0: np.ndarray
     t_ss: float
+
+
+class Schedule(NamedTuple):
+    """When the loop steps, records and gives up."""
+    n_steps: int            # control steps after t = 0
+    h: float                # the control period [s]
+    substeps: int           # RK4 steps of the plant per period (ModelExchange)
+    rec_every: int          # control steps between two record rows
+    budget: float           # wall time [s] from the loop's start, then Stop.timeout
+
+
+class PlantInstance(NamedTuple):
+    """The plant FMU as the loop drives it."""
+    fns: Any                # plant.FunctionTable: its calls on this path
+    comp: int               # the instance handle fns take
+    integrator: int         # 0: Co-Simulation (the FMU's doStep), else ModelExchange's (stiff.RK4, stiff.ROS2)
+    wires: Any              # plant.Wiring: which variables carry crtube's inputs and the measurement
+    x: np.ndarray           # the measured (theta, omega), read from wires.vr_x after every step
+    xs: np.ndarray          # the continuous states RK4 steps (the built-in plant's are x itself)
+
+
+class ControlLaw(NamedTuple):
+    """The law the loop runs and what it keeps between steps."""
+    cp: np.ndarray          # its parameters (layout Param), the law's code among them
+    mp: np.ndarray          # the nominal model (layout ModelParam)
+    mem: np.ndarray         # its memory (layout Memory, a plug-in's own, or none for an FMU)
+    ext: plugins.External   # the plug-in law called when cp's law is Law.external
+    ctl: controller_fmu.Calls  # the controller FMU called when it is Law.fmu
 
 
 class Scratch(NamedTuple):
@@ -173,11 +204,12 @@ def fill_inputs(inputs, sel, fold, u, d):
 
 
 @hot
-def controller_side(k, h, x, cp, mp, ref, dist, mem, ext, ctl, ws, judge):
+def controller_side(k, h, x, controller, ref, dist, ws, judge):
     """Reference, measurement, control, saturation, disturbance and metrics at t_k = k h.
     Returns Stop.torque_not_finite when u is not finite (nothing is sent to the plant then), or
-    Stop.law_failed when a plug-in law (``ext``, plugins.External) returns nonzero or a call of
-    the controller FMU (``ctl``, controller_fmu.Calls) does not return OK."""
+    Stop.law_failed when a plug-in law (controller.ext) returns nonzero or a call of the controller
+    FMU (controller.ctl) does not return OK."""
+    cp, mp, mem = controller.cp, controller.mp, controller.mem
     t = k * h
     references.evaluate_at(ref, t, ws.yr, ws.dyr, ws.ddyr)
     # the measurement is the state `delay` samples ago, plus noise on its own time base
@@ -193,11 +225,12 @@ def controller_side(k, h, x, cp, mp, ref, dist, mem, ext, ctl, ws, judge):
         om[i] = hist[old, 2 + i] + _interp(dist.omega, dist.meas_dt, t, i)
     code = int(cp[Param.law])
     if code == Law.external:
-        if plugins.control(ext, cp, mp, h, t, ws.meas, ws.yr, ws.dyr, ws.ddyr, mem, ws.u, ws.mon, dist.u_max) != 0:
+        if plugins.control(controller.ext, cp, mp, h, t, ws.meas, ws.yr, ws.dyr, ws.ddyr, mem, ws.u, ws.mon,
+                           dist.u_max) != 0:
             return Stop.law_failed
         u1, u2 = ws.u[0], ws.u[1]
     elif code == Law.fmu:
-        stop = controller_fmu.control(ctl, cp, t, ws.meas, ws.yr, ws.dyr, ws.ddyr, ws.u, ws.mon, dist.u_max)
+        stop = controller_fmu.control(controller.ctl, cp, t, ws.meas, ws.yr, ws.dyr, ws.ddyr, ws.u, ws.mon, dist.u_max)
         if stop != Stop.completed:
             return stop
         u1, u2 = ws.u[0], ws.u[1]
@@ -273,36 +306,37 @@ def seconds(fns, ts):
 
 
 @hot_loop
-def loop(fns, comp, me, n_steps, h, substeps, x, xs, vr_in, sel, fold, vr_x, completed, cp, mp, ref, dist, mem, ext,
-         ctl, ws, judge, rec, rec_every, budget):
-    """The sampled-data loop: returns (Stop code, the step it stopped at). ``budget`` [s] of
-    wall time counts from here, after compilation: past it the loop stops with Stop.timeout.
+def loop(plant, schedule, controller, ref, dist, ws, judge, rec):
+    """The sampled-data loop: returns (Stop code, the step it stopped at). schedule.budget [s]
+    of wall time counts from here, after compilation: past it the loop stops with Stop.timeout.
 
-    ``me``: 0 Co-Simulation (the FMU's doStep), else the ModelExchange integrator (stiff.RK4,
-    stiff.ROS2). x is the measured (theta, omega), read from the FMU's variables vr_x after every
-    step; xs the ME plant's continuous states, which the integrator steps (the built-in plant's
-    are x itself);
-    vr_in, sel, fold say which of crtube's inputs the FMU takes (fill_inputs); ``completed``
-    calls fmi2CompletedIntegratorStep after each RK4 step, for an FMU that needs it. ``ext``
-    (plugins.External) is the plug-in law the loop calls when cp's law is Law.external, ``ctl``
-    (controller_fmu.Calls) the controller FMU when it is Law.fmu: its inputs are set and its
-    torque read in controller_side, its doStep(t_k, h) follows the plant's step."""
-    n = int(cp[Param.neurons])
-    fmu_law = int(cp[Param.law]) == Law.fmu
+    ``plant`` (PlantInstance) is the plant FMU: its integrator (0: Co-Simulation, the FMU's
+    doStep; else the ModelExchange integrator, stiff.RK4 or stiff.ROS2), its wires, which say
+    which of crtube's inputs it takes (fill_inputs) and where the measurement is;
+    ``wires.completed`` calls fmi2CompletedIntegratorStep after each step, for an FMU that needs
+    it. ``controller`` (ControlLaw) is the law: the built-in one its cp names, the plug-in law
+    (ext) when that is Law.external, the controller FMU (ctl) when it is Law.fmu: its inputs are
+    set and its torque read in controller_side, its doStep(t_k, h) follows the plant's step."""
+    fns, comp, me, wires, x, xs = plant.fns, plant.comp, plant.integrator, plant.wires, plant.x, plant.xs
+    n_steps, h, substeps, rec_every = schedule.n_steps, schedule.h, schedule.substeps, schedule.rec_every
+    vr_in, vr_x = wires.vr_in, wires.vr_x
+    mem = controller.mem
+    n = int(controller.cp[Param.neurons])
+    fmu_law = int(controller.cp[Param.law]) == Law.fmu
     dt = h / substeps
     inputs = ws.inputs
-    deadline = seconds(fns, ws.timespec) + budget
+    deadline = seconds(fns, ws.timespec) + schedule.budget
     for k in range(n_steps + 1):
         if k % CLOCK_EVERY == CLOCK_EVERY - 1 and seconds(fns, ws.timespec) > deadline:
             return Stop.timeout, k
-        stop = controller_side(k, h, x, cp, mp, ref, dist, mem, ext, ctl, ws, judge)
+        stop = controller_side(k, h, x, controller, ref, dist, ws, judge)
         if k % rec_every == 0:
             record_row(rec, k // rec_every, k * h, x, ws, mem, n)
         if stop != Stop.completed:
             return stop, k
         if k == n_steps:
             break
-        fill_inputs(inputs, sel, fold, ws.u, ws.d)
+        fill_inputs(inputs, wires.sel, wires.fold, ws.u, ws.d)
         if fns.set_real(comp, vr_in.ctypes.data, vr_in.shape[0], inputs.ctypes.data) != 0:
             return Stop.fmu_error, k
         t = k * h
@@ -318,7 +352,7 @@ def loop(fns, comp, me, n_steps, h, substeps, x, xs, vr_in, sel, fold, vr_x, com
                     return stop, k
                 if beyond_limit(xs):
                     return Stop.state_diverged, k + 1
-                if completed:
+                if wires.completed:
                     # the accepted step's end, then the call; an FMU that asks for event mode or to
                     # terminate needs a master that handles events, which this one is not
                     end = t + (sub + 1) * dt
@@ -342,6 +376,6 @@ def loop(fns, comp, me, n_steps, h, substeps, x, xs, vr_in, sel, fold, vr_x, com
                 return Stop.fmu_error, k
             if beyond_limit(x):
                 return Stop.state_diverged, k + 1
-        if fmu_law and controller_fmu.advance(ctl, t, h) != Stop.completed:
+        if fmu_law and controller_fmu.advance(controller.ctl, t, h) != Stop.completed:
             return Stop.law_failed, k
     return Stop.completed, n_steps

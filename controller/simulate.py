@@ -69,11 +69,10 @@ def run(prep: engine.Prepared, method: str, timeout: float | None = None) -> Res
                              _time.perf_counter() - started)
     me = 0 if prep.interface != "ModelExchange" else stiff.integrator(prep.scenario.sim["integrator"],
                                                                       prep.scenario.plant.get("model") == "rod")
-    stop, k_stop = engine.loop(fns, comp, me, prep.n_steps, prep.h,
-                               prep.substeps, x, xs, wires.vr_in, wires.sel, wires.fold, wires.vr_x, wires.completed,
-                               prep.cp, prep.mp, prep.ref.arrays, prep.dist, mem, ext, ctl,
-                               engine.scratch(prep.neurons, prep.dist.delay, len(xs), me), judge, rec, prep.rec_every,
-                               budget)
+    ws = engine.scratch(prep.neurons, prep.dist.delay, len(xs), me)
+    stop, k_stop = engine.loop(engine.PlantInstance(fns, comp, me, wires, x, xs), prep.schedule(budget),
+                               engine.ControlLaw(prep.cp, prep.mp, mem, ext, ctl), prep.ref.arrays, prep.dist, ws,
+                               judge, rec)
     wall = _time.perf_counter() - started
     t_last = k_stop * prep.h
     m = metrics.finalize(judge.acc, prep.h, t_last, prep.e0)
