@@ -1,21 +1,28 @@
-"""Cost of one control step: the compiled fast path against the plain fmpy master and against
-the all-C loop, same process.
+"""Cost of one control step: the compiled fast path against the all-C loop and the speed of
+light, and against the plain fmpy master, same process.
 
-    python benchmarks/step_cost.py [--fmpy-duration 0.05] [--repeat 3]
+    python benchmarks/step_cost.py [--duration 10] [--repeat 3] [--fmpy-duration 0.05]
 
-Prints microseconds per control step for each path: the fast path (numba loop calling the
-plant FMU's C functions) for the whole 10 s paper case 1 (1e6 steps at h = 1e-5 s) in both
-plant interfaces, the plain fmpy master over a short run, and the all-C loop (crtube's C law,
-controller/c, with the plant's C physics, fmu/c/robot.c, called directly: no FMI call, no
-metrics, no record), which is the speed of light for the fast path. Then the ratios. Every path
-is warmed up first, so compilation is not counted; with --repeat each figure is the fastest of
-the runs. Each figure is wall time, with the process's CPU time in brackets: on a busy machine
-the CPU time is what the step costs, the wall time what it costs there.
+Paper case 1 at h = 1e-5 s (``--duration`` seconds of it, 1e5 control steps per second) on:
+- the fast path (the numba loop calling the plant FMU's C functions), in both plant interfaces;
+- the all-C loop (benchmarks/all_c_loop.c): crtube's C law (controller/c, the controller FMU's)
+  and the plant's C physics (fmu/c/robot.c) called directly, compiled with the FMU's flags as
+  separate files: no FMI call, no metrics, no record;
+- the speed of light (benchmarks/speed_of_light.c): the same law, reference, plant and RK4 in one
+  translation unit, compiled with gcc -O2, so nothing but the arithmetic is left;
+- the plain fmpy master over ``--fmpy-duration`` seconds.
+Then the ratios. Every path is warmed up first (numba's compilation is not counted); with
+--repeat the paths take turns and each figure is the fastest of its runs. Each figure is wall
+time with the process's CPU time in brackets: on a busy machine the CPU time is what the step
+costs, the wall time what it costs there; the ratios are of CPU times. The machine's load
+average is printed with them. The C loops must end in the fast path's state to the last bit.
 """
 
 import argparse
 import ctypes
 import hashlib
+import os
+import subprocess
 import tempfile
 import time
 from pathlib import Path
@@ -24,9 +31,53 @@ import numpy as np
 from crtube.controller import fmu_native, paper_case, simulate
 from crtube.controller.engine import Prepared
 from crtube.controller.jit import cache_root
-from crtube.fmu import build
+from crtube.fmu import build, variables
 
 HERE = Path(__file__).resolve().parent
+# The speed of light's flags: plain -O2, with the FMU's floating-point rules (no contraction into
+# fused multiply-adds, which would change the last bits) and hidden symbols so that gcc may
+# inline every function of the translation unit.
+SPEED_OF_LIGHT_FLAGS = ("-std=c99", "-O2", "-fno-math-errno", build.FP_FLAGS, "-fPIC", "-shared",
+                        "-fvisibility=hidden")
+# the signature of both C loops (all_c_loop.c documents it)
+_P = ctypes.c_void_p
+_C_LOOP_ARGS = [_P, _P, _P, ctypes.c_int, _P, ctypes.c_double, ctypes.c_double, ctypes.c_long, ctypes.c_int,
+                _P, _P, _P]
+
+
+def _library(sources: list[Path], symbol: str, flags: tuple[str, ...] | None = None):
+    """``symbol`` of ``sources`` compiled into a shared library against crtube's C directories and
+    law layout, with ``flags`` (None: the FMU's, build.CFLAGS), cached by their checksum."""
+    layout = fmu_native.layout_header()
+    key = hashlib.sha256(b"".join(p.read_bytes() for p in sources) + layout.encode()
+                         + repr(flags or build.CFLAGS).encode()).hexdigest()[:16]
+    lib = cache_root() / "benchmarks" / key / f"{sources[0].stem}.so"
+    if not lib.is_file():
+        lib.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory() as tmp:
+            (Path(tmp) / fmu_native.LAYOUT_HEADER).write_text(layout)
+            dirs = [Path(tmp), fmu_native.C_DIR, build.C_DIR]
+            if flags is None:
+                build.compile_library(build.find_compiler(), sources, dirs, lib)
+            else:
+                subprocess.run([*build.find_compiler(), *flags, *(f"-I{d}" for d in dirs), *map(str, sources),
+                                "-o", str(lib), "-lm"], check=True)
+    fn = getattr(ctypes.CDLL(str(lib)), symbol)
+    fn.restype = ctypes.c_long
+    fn.argtypes = _C_LOOP_ARGS
+    return fn
+
+
+def all_c_loop():
+    """benchmarks/all_c_loop.c with the controller's and the plant's C sources, compiled with the
+    FMU's flags."""
+    sources = [HERE / "all_c_loop.c", *(fmu_native._source_path(n) for n in ("robot.c", *fmu_native.LAW_SOURCES))]
+    return _library(sources, "crtube_all_c_loop")
+
+
+def speed_of_light():
+    """benchmarks/speed_of_light.c, which includes the C sources itself, compiled with -O2."""
+    return _library([HERE / "speed_of_light.c"], "crtube_speed_of_light", SPEED_OF_LIGHT_FLAGS)
 
 
 def per_step(sc, method, duration):
@@ -38,71 +89,66 @@ def per_step(sc, method, duration):
     return wall, 1e6 * wall / steps, 1e6 * cpu / steps, r
 
 
-def all_c_library() -> ctypes.CDLL:
-    """benchmarks/all_c_loop.c with the controller's and the plant's C sources, compiled with
-    the FMU's flags (cached by their checksum)."""
-    sources = [HERE / "all_c_loop.c", *(fmu_native._source_path(n) for n in ("robot.c", *fmu_native.LAW_SOURCES))]
-    layout = fmu_native.layout_header()
-    key = hashlib.sha256(b"".join(p.read_bytes() for p in sources) + layout.encode()
-                         + repr(build.CFLAGS).encode()).hexdigest()[:16]
-    lib = cache_root() / "benchmarks" / key / "all_c_loop.so"
-    if not lib.is_file():
-        lib.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory() as tmp:
-            (Path(tmp) / fmu_native.LAYOUT_HEADER).write_text(layout)
-            build.compile_library(build.find_compiler(), sources, [Path(tmp), fmu_native.C_DIR, build.C_DIR], lib)
-    dll = ctypes.CDLL(str(lib))
-    dll.crtube_all_c_loop.restype = ctypes.c_long
-    P = ctypes.c_void_p
-    dll.crtube_all_c_loop.argtypes = [P, P, P, ctypes.c_int, P, ctypes.c_double, ctypes.c_double, ctypes.c_long,
-                                      ctypes.c_int, P, P, P]
-    return dll
-
-
-def all_c(dll, sc, duration):
-    """The all-C loop over duration: (wall time, us per step, CPU us per step, final state)."""
+def c_loop(fn, sc, duration):
+    """A C loop over duration: (wall time, us per step, CPU us per step, final state)."""
     prep = Prepared(sc.with_overrides([f"sim.duration={duration!r}"]))
-    from crtube.fmu import variables
     plant = np.array([float(prep.plant[v.name]) for v in variables.PLANT_PARAMETERS])
     x, mem, u = prep.x0.copy(), prep.memory(), np.zeros(2)
     arrays = [np.ascontiguousarray(a, dtype=float) for a in (prep.cp, prep.mp, plant, prep.ref.params)]
     c0, t0 = time.process_time(), time.perf_counter()
-    done = dll.crtube_all_c_loop(*(a.ctypes.data for a in arrays[:3]), int(prep.ref.kind), arrays[3].ctypes.data,
-                                 prep.h, float(prep.dist.u_max), prep.n_steps, prep.substeps, x.ctypes.data,
-                                 mem.ctypes.data, u.ctypes.data)
+    done = fn(*(a.ctypes.data for a in arrays[:3]), int(prep.ref.kind), arrays[3].ctypes.data, prep.h,
+              float(prep.dist.u_max), prep.n_steps, prep.substeps, x.ctypes.data, mem.ctypes.data, u.ctypes.data)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    assert done == prep.n_steps, "the all-C loop's state stopped being finite"
+    assert done == prep.n_steps, "the C loop's state stopped being finite"
     return wall, 1e6 * wall / prep.n_steps, 1e6 * cpu / prep.n_steps, x
 
 
 def main():
     ap = argparse.ArgumentParser()
+    ap.add_argument("--duration", type=float, default=10.0, help="seconds of paper case 1 per run")
     ap.add_argument("--fmpy-duration", type=float, default=0.05)
-    ap.add_argument("--repeat", type=int, default=1, help="runs of each path; the fastest counts")
+    ap.add_argument("--repeat", type=int, default=1, help="runs of each path, in turns; the fastest counts")
     args = ap.parse_args()
     sc = paper_case(1)
     cs = sc.with_overrides(['sim.interface="CoSimulation"'])
-    dll = all_c_library()
+    all_c, light = all_c_loop(), speed_of_light()
     simulate(sc, duration=0.01)  # compile the fast loop
     simulate(cs, duration=0.01)
     simulate(sc, method="fmpy", duration=0.001)
-    all_c(dll, sc, 0.01)
-    duration = sc.sim["duration"]
-    fast = min((per_step(sc, "fast", duration) for _ in range(args.repeat)), key=lambda r: r[1])
-    fast_cs = min((per_step(cs, "fast", duration) for _ in range(args.repeat)), key=lambda r: r[1])
-    c_loop = min((all_c(dll, sc, duration) for _ in range(args.repeat)), key=lambda r: r[1])
+    c_loop(all_c, sc, 0.01)
+    c_loop(light, sc, 0.01)
+    runs: dict[str, list] = {"fast": [], "fast_cs": [], "all_c": [], "light": []}
+    for _ in range(args.repeat):
+        runs["light"].append(c_loop(light, sc, args.duration))
+        runs["fast"].append(per_step(sc, "fast", args.duration))
+        runs["all_c"].append(c_loop(all_c, sc, args.duration))
+        runs["fast_cs"].append(per_step(cs, "fast", args.duration))
+    best = {k: min(v, key=lambda r: r[2]) for k, v in runs.items()}
     _, us_ref, cpu_ref, _ = per_step(sc, "fmpy", args.fmpy_duration)
-    wall_fast, us_fast, cpu_fast, r = fast
-    us_c, cpu_c = c_loop[1], c_loop[2]
+    load = os.getloadavg()
+    r = best["fast"][3]
     final = r.to_pandas()[["theta1", "theta2", "omega1", "omega2"]].to_numpy()[-1]
-    print(f"fast path : {us_fast:8.3f} us/step [{cpu_fast:.3f}], {wall_fast:.3f} s for the 10 s case 1 ({r.status}), "
-          "ModelExchange")
-    print(f"fast path : {fast_cs[1]:8.3f} us/step [{fast_cs[2]:.3f}], {fast_cs[0]:.3f} s, CoSimulation")
-    print(f"all-C loop: {us_c:8.3f} us/step [{cpu_c:.3f}], {c_loop[0]:.3f} s (final state "
-          f"{np.abs(c_loop[3] - final).max():.1e} from the fast path's)")
-    print(f"fmpy path : {us_ref:8.3f} us/step [{cpu_ref:.3f}] (over {args.fmpy_duration} s)")
-    print(f"ratio     : fmpy / fast {us_ref / us_fast:.1f}x; fast / all-C {us_fast / us_c:.2f}x [{cpu_fast / cpu_c:.2f}] "
-          f"(ModelExchange), {fast_cs[1] / us_c:.2f}x [{fast_cs[2] / cpu_c:.2f}] (CoSimulation)")
+    light_cpu = best["light"][2]
+
+    def line(label, run, note=""):
+        wall, us, cpu = run[:3]
+        print(f"{label:15s}: {us:7.3f} us/step [{cpu:.3f}], {wall:6.3f} s, {cpu / light_cpu:5.2f}x the speed of light"
+              f"{note}")
+
+    print(f"paper case 1, {args.duration:g} s at h = {sc.sim['h']:g} s, fastest of {args.repeat}; "
+          f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} CPUs")
+    line("speed of light", best["light"], f" (final state {_gap(best['light'][3], final)} from the fast path's)")
+    line("all-C loop", best["all_c"], f" (final state {_gap(best['all_c'][3], final)} from the fast path's)")
+    line("fast path ME", best["fast"], f" ({r.status}, ModelExchange, the default)")
+    line("fast path CS", best["fast_cs"], " (CoSimulation)")
+    print(f"{'fmpy path':15s}: {us_ref:7.3f} us/step [{cpu_ref:.3f}] (over {args.fmpy_duration} s), "
+          f"{cpu_ref / best['fast'][2]:.0f}x the fast path")
+
+
+def _gap(x, final) -> str:
+    gap = float(np.abs(x - final).max())
+    return "equal to the last bit" if gap == 0.0 else f"{gap:.1e}"
+
 
 if __name__ == "__main__":
     main()

@@ -15,7 +15,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from . import controller_fmu, law, metrics, plugins, references, stiff
-from .jit import hot, hot_loop
+from .jit import hot, hot_inline, hot_loop
 from .layouts import (
     REC_FORCES,
     REC_MONITOR,
@@ -166,7 +166,7 @@ def _interp(samples, dt, t, i):
     return samples[j, i] * (1.0 - w) + samples[j + 1, i] * w
 
 
-@hot
+@hot_inline
 def disturbance(t, dist, d):
     """External torques d(t) (band-limited noise, sinusoids, steps) into d[0], d[1], and the tip
     force (sinusoids, steps along their directions) into d[2], d[3]."""
@@ -203,7 +203,7 @@ def fill_inputs(inputs, sel, fold, u, d):
             inputs[j] = d[s - 2]
 
 
-@hot
+@hot_inline
 def controller_side(k, h, x, controller, ref, dist, ws, judge):
     """Reference, measurement, control, saturation, disturbance and metrics at t_k = k h.
     Returns Stop.torque_not_finite when u is not finite (nothing is sent to the plant then), or
@@ -271,7 +271,7 @@ def beyond_limit(v):
     return False
 
 
-@hot
+@hot_inline
 def _rk4(fns, comp, t, dt, x, ws):
     """One classical RK4 step of the ME plant's n continuous states from x at t, in place;
     returns a Stop code."""

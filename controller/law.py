@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 
 from . import nominal
-from .jit import hot
+from .jit import hot, hot_inline
 from .layouts import Boundary, Law, Memory, Monitor, Param
 
 # the built-in laws, by their scenario names (not a plug-in law's or a controller FMU's code)
@@ -250,7 +250,7 @@ def saturated(u1, u2, u_max):
     return min(max(u1, -u_max), u_max), min(max(u2, -u_max), u_max)
 
 
-@hot
+@hot_inline
 def control(cp, mp, h, t, th, om, yr, dyr, ddyr, mem, phi, rates, mon, learn, u_max):
     """One control step: returns the applied torques (u1, u2), saturated at ``u_max``, or a
     non-finite pair that must not reach the plant; fills ``mon`` and ``phi``. With ``learn``

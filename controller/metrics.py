@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from .jit import hot
+from .jit import hot_inline
 from .layouts import ACCUMULATOR_SIZE, JOINT_SLOTS, GlobalSlot, JointSlot, Monitor, Param
 
 STEADY_WINDOW = 1.0  # [s]: steady state is the last second (the second half of runs under 2 s)
@@ -50,7 +50,7 @@ def new_accumulator(t_end: float) -> np.ndarray:
     return acc
 
 
-@hot
+@hot_inline
 def accumulate(acc, cp, t, h, x, yr, u, mon, band, e0, t_ss):
     """One step; the tube bounds at t come from the law's monitor vector (computed once)."""
     held = t < acc[GlobalSlot.t_end] - 0.5 * h  # the last sample's u is never applied
