@@ -214,10 +214,10 @@ def controller_side(k, h, x, controller, ref, dist, ws, judge):
     references.evaluate_at(ref, t, ws.yr, ws.dyr, ws.ddyr)
     # the measurement is the state `delay` samples ago, plus noise on its own time base
     delay, hist = dist.delay, ws.hist
-    slot = k % (delay + 1)
+    slot = k % (delay + 1) if delay else 0  # without a delay, no division every step
     for j in range(4):
         hist[slot, j] = x[j]
-    old = (k - delay) % (delay + 1) if k >= delay else 0
+    old = (k - delay) % (delay + 1) if delay and k >= delay else 0
     th = ws.meas[:2]
     om = ws.meas[2:]
     for i in range(2):
@@ -326,12 +326,15 @@ def loop(plant, schedule, controller, ref, dist, ws, judge, rec):
     dt = h / substeps
     inputs = ws.inputs
     deadline = seconds(fns, ws.timespec) + schedule.budget
+    row, until_row = 0, 0  # the next record row, and the steps until it (k % rec_every without a division)
     for k in range(n_steps + 1):
         if k % CLOCK_EVERY == CLOCK_EVERY - 1 and seconds(fns, ws.timespec) > deadline:
             return Stop.timeout, k
         stop = controller_side(k, h, x, controller, ref, dist, ws, judge)
-        if k % rec_every == 0:
-            record_row(rec, k // rec_every, k * h, x, ws, mem, n)
+        if until_row == 0:
+            record_row(rec, row, k * h, x, ws, mem, n)
+            row, until_row = row + 1, rec_every
+        until_row -= 1
         if stop != Stop.completed:
             return stop, k
         if k == n_steps:
