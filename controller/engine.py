@@ -102,10 +102,10 @@ class Schedule(NamedTuple):
 
 class PlantInstance(NamedTuple):
     """The plant FMU as the loop drives it."""
-    fns: Any                # plant.FunctionTable: its calls on this path
+    fns: Any                # fmu_session.FunctionTable: its calls on this path
     comp: int               # the instance handle fns take
     integrator: int         # 0: Co-Simulation (the FMU's doStep), else ModelExchange's (stiff.RK4, stiff.ROS2)
-    wires: Any              # plant.Wiring: which variables carry crtube's inputs and the measurement
+    wires: Any              # fmu_session.Wiring: which variables carry crtube's inputs and the measurement
     x: np.ndarray           # the measured (theta, omega), read from wires.vr_x after every step
     xs: np.ndarray          # the continuous states RK4 steps (the built-in plant's are x itself)
 

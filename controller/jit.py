@@ -35,12 +35,12 @@ def cache_root() -> Path:
 CACHE_DIR = cache_root() / "numba" / code_checksum()[:16]
 
 _compile = njit(cache=True, _nrt=False)  # type: ignore[call-overload]  # _nrt: numba-private, see above
-# A whole run's loop lets go of Python's lock: a Dask worker keeps answering its scheduler
-# meanwhile (the fmpy path's ctypes callbacks take the lock back for each call).
 # Inlined where it is called (numba's IR inlining): a call passes each array as seven machine
 # words, so a per-step function taking the run's tuples of arrays spent more on its arguments
 # than on its work (measured with benchmarks/step_cost.py).
 _compile_inline = njit(cache=True, _nrt=False, inline="always")  # type: ignore[call-overload]
+# A whole run's loop lets go of Python's lock: a Dask worker keeps answering its scheduler
+# meanwhile (the fmpy path's ctypes callbacks take the lock back for each call).
 _compile_released = njit(cache=True, _nrt=False, nogil=True)  # type: ignore[call-overload]
 
 
