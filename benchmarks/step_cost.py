@@ -9,7 +9,7 @@ Paper case 1 at h = 1e-5 s (``--duration`` seconds of it, 1e5 control steps per 
   and the plant's C physics (fmu/c/robot.c) called directly, compiled with the FMU's flags as
   separate files: no FMI call, no metrics, no record;
 - the speed of light (benchmarks/speed_of_light.c): the same law, reference, plant and RK4 in one
-  translation unit, compiled with gcc -O2, so nothing but the arithmetic is left;
+  translation unit, compiled with -O2 (by $CC, else cc), so nothing but the arithmetic is left;
 - the plain fmpy master over ``--fmpy-duration`` seconds.
 Then the ratios. Every path is warmed up first (numba's compilation is not counted); with
 --repeat the paths take turns and each figure is the fastest of its runs. Each figure is wall
