@@ -15,7 +15,7 @@ Then the ratios. Every path is warmed up first (numba's compilation is not count
 --repeat the paths take turns and each figure is the fastest of its runs. Each figure is wall
 time with the process's CPU time in brackets: on a busy machine the CPU time is what the step
 costs, the wall time what it costs there; the ratios are of CPU times. The machine's load
-average is printed with them. The C loops must end in the fast path's state to the last bit.
+average is printed with them, and how far each C loop ends from the fast path's final state.
 """
 
 import argparse
