@@ -340,16 +340,29 @@ def test_sigterm_consolidates_and_exits_130_and_kill_9_takes_the_workers_along(t
     # kill -9 of the coordinator: no worker survives it
     proc = subprocess.Popen([str(Path(sys.executable).parent / "crtube"), "campaign", "run", str(path), "--out",
                              str(out), "--workers", "2"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    time.sleep(8)
-    children = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True, check=False)
-    workers = [int(p) for p in children.stdout.split()]
+    workers: list[int] = []
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(workers) < 2:
+        time.sleep(0.2)
+        children = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True, check=False)
+        workers = [int(p) for p in children.stdout.split()]
     assert workers, "the coordinator had started no worker"
     proc.kill()
     proc.wait()
-    time.sleep(1)
-    alive = [p for p in workers if Path(f"/proc/{p}").exists() and "Z" not in
-             Path(f"/proc/{p}/stat").read_text().split()[2]]
-    assert alive == []
+
+    def alive() -> list[int]:
+        def running(p: int) -> bool:
+            try:
+                return "Z" not in Path(f"/proc/{p}/stat").read_text().split()[2]
+            except OSError:
+                return False
+        return [p for p in workers if running(p)]
+    # each worker sees its coordinator gone and exits by itself; on a loaded machine it may take
+    # a few seconds to be scheduled, so wait for that rather than for a fixed second
+    deadline = time.monotonic() + 60
+    while alive() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert alive() == []
 
 
 # ---- refused cells ----------------------------------------------------------------------------
