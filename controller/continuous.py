@@ -18,11 +18,10 @@ import numpy as np
 import pandas as pd
 from scipy.integrate import solve_ivp
 
-from . import controller_fmu, engine, fmu_session, law, plugins, references
+from . import controller_fmu, engine, fmu_session, law, metrics, plugins, references
 from .jit import hot
 from .layouts import Law, Memory, Monitor, Param
 from .result import Result
-from .scenario import Scenario
 from .status import DIVERGENCE_LIMIT, Stop, classify
 
 
@@ -78,18 +77,11 @@ def breakpoints(prep: engine.Prepared) -> list[float]:
     return sorted(k for k in kinks if 0.0 < k < T)
 
 
-def simulate_continuous(scenario: Scenario, *, method: str = "LSODA", rtol: float = 1e-10, atol: float = 1e-12,
-                        duration: float | None = None, noise_seed: int | None = None) -> Result:
-    """Integrate the continuous closed loop; the Result is sampled on the scenario's record grid.
-
-    Its ``solver`` holds the integrator's statistics (method, tolerances, right-hand-side calls)."""
-    sc = scenario if duration is None else scenario.with_overrides([f"sim.duration={float(duration)!r}"])
-    return integrate(engine.Prepared(sc, noise_seed), method=method, rtol=rtol, atol=atol)
-
-
 def integrate(prep: engine.Prepared, *, method: str = "LSODA", rtol: float = 1e-10, atol: float = 1e-12,
               budget: float = math.inf) -> Result:
-    """``simulate_continuous`` of a resolved scenario, within ``budget`` seconds of wall time."""
+    """Integrate the continuous closed loop of a resolved scenario, within ``budget`` seconds of wall
+    time; the Result is sampled on the scenario's record grid, its ``solver`` holds the integrator's
+    statistics (method, tolerances, right-hand-side calls)."""
     sc = prep.scenario
     if int(prep.cp[Param.law]) == Law.external:
         raise ValueError(plugins.continuous_refused(sc.controller["law"]))
@@ -158,8 +150,11 @@ def integrate(prep: engine.Prepared, *, method: str = "LSODA", rtol: float = 1e-
     if stop == Stop.completed and outside:
         status, message = classify(stop, t_stop, outside, _depth(rec, cols))
         message = message.replace("samples", "recorded samples", 1)
-    wall = _time.perf_counter() - started
-    return Result(pd.DataFrame(rec, columns=cols), status, message, sc, {"wall_time": wall}, "continuous",
+    # the sampled path's keys: its metrics accumulate on every control step, which this path has
+    # not, so each is null; t_reached and wall_time are defined here too
+    m = metrics.not_reached()
+    m["t_reached"], m["wall_time"] = float(t_stop), _time.perf_counter() - started
+    return Result(pd.DataFrame(rec, columns=cols), status, message, sc, m, "continuous",
                   solver={"method": method, "rtol": rtol, "atol": atol, "nfev": nfev})
 
 

@@ -249,6 +249,16 @@ def test_continuous_reference_reports_leaving_the_tube():
     assert r.status == "tube_violated"
 
 
+def test_continuous_path_reports_the_sampled_paths_metric_keys():
+    """The same keys on both paths; the per-step metrics are null on the continuous one, which has no control step."""
+    from crtube.controller.metrics import METRICS
+    sampled = simulate(paper_case(1), duration=0.05).metrics()
+    continuous = simulate(paper_case(1), method="continuous", duration=0.05).metrics()
+    assert continuous.keys() == sampled.keys()
+    assert all(continuous[k] is None for k in METRICS) and sampled["int_u2"] is not None
+    assert continuous["t_reached"] == sampled["t_reached"] == pytest.approx(0.05)
+
+
 def test_baselines_run_and_report_what_they_do():
     for name in ("no_rl", "const_mu", "no_tube", "computed_torque_pd", "pt_smc"):
         r = simulate(paper_case(1).with_overrides([f'controller.law="{name}"']), duration=1.0)
