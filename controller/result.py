@@ -81,33 +81,14 @@ class Result:
         return json.loads(pq.read_schema(path).metadata[b"crtube.units"])
 
     def plot(self, path: str | Path | None = None):
-        """The paper's figures in one: tracking, error inside the tube, control input, weights."""
-        import matplotlib
-        if path is not None:
-            matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-        df = self.series
-        fig, ax = plt.subplots(4, 2, figsize=(11, 10), sharex=True)
-        for i in (1, 2):
-            c = i - 1
-            ax[0, c].plot(df.t, df[f"yr{i}"], "k--", label="$y_r$")
-            ax[0, c].plot(df.t, df[f"theta{i}"], label=r"$\theta$")
-            ax[0, c].set_ylabel(f"joint {i} [rad]")
-            ax[1, c].fill_between(df.t, df[f"b_lo{i}"], df[f"b_hi{i}"], color="C2", alpha=0.25, label="tube")
-            ax[1, c].plot(df.t, df[f"e{i}"], "C3", label="e")
-            ax[1, c].set_ylabel(f"e{i} [rad]")
-            ax[2, c].plot(df.t, df[f"u{i}"], "C1")
-            ax[2, c].set_ylabel(f"u{i} [N.m]")
-            w = [col for col in df.columns if col.startswith("Wa_") and col.endswith(f"_{i}")]
-            if w:
-                ax[3, c].plot(df.t, df[w])
-            ax[3, c].set_ylabel(f"actor weights, joint {i}")
-            ax[3, c].set_xlabel("t [s]")
-        ax[0, 0].legend()
-        ax[1, 0].legend()
-        fig.suptitle(f"{self.scenario.name}: {self.scenario.controller['law']} — {self.status}")
-        fig.tight_layout()
+        """The paper's figures in one (``figures.tracking_figure``): tracking, the error in its
+        tube, the torque and the actor weights, on a matplotlib Figure of its own. Nothing global
+        changes (no pyplot, no backend): Jupyter shows the returned Figure as a cell's value;
+        ``path`` writes it there (PNG at 110 dpi, or any format matplotlib infers from the name)."""
+        from .figures import tracking_figure
+        law = self.scenario.controller["law"]
+        fig = tracking_figure([(self.series, f"{law} ({self.status})")],
+                              f"{self.scenario.name}: {law} — {self.status}", UNITS, weights=True)
         if path is not None:
             fig.savefig(path, dpi=110)
-            plt.close(fig)
         return fig

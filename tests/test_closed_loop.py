@@ -259,6 +259,24 @@ def test_continuous_path_reports_the_sampled_paths_metric_keys():
     assert continuous["t_reached"] == sampled["t_reached"] == pytest.approx(0.05)
 
 
+def test_plot_leaves_matplotlibs_global_state_alone(case1, tmp_path):
+    """No backend switched, no pyplot figure left open: inline plots in Jupyter keep working."""
+    import sys
+
+    import matplotlib
+    before = matplotlib.get_backend()
+    matplotlib.use("svg")  # a backend other than the Agg a plot that switches backends would choose
+    try:
+        fig = case1.plot(tmp_path / "case1.png")
+        assert matplotlib.get_backend() == "svg" and (tmp_path / "case1.png").stat().st_size > 10_000
+        assert len(fig.axes) == 10 and fig.axes[0].get_title() == "joint 1"
+        case1.plot()
+        pyplot = sys.modules.get("matplotlib.pyplot")
+        assert pyplot is None or not pyplot.get_fignums()
+    finally:
+        matplotlib.use(before)
+
+
 def test_baselines_run_and_report_what_they_do():
     for name in ("no_rl", "const_mu", "no_tube", "computed_torque_pd", "pt_smc"):
         r = simulate(paper_case(1).with_overrides([f'controller.law="{name}"']), duration=1.0)
