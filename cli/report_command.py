@@ -16,7 +16,10 @@ from .errors import reported_errors
 @click.option("--overlay", multiple=True,
               help="run_id (or a unique prefix) to draw in overlay.png: tracking, error in its tube, torque "
                    "(repeatable).")
-def report_cmd(out, metrics, overlay):
+@click.option("--compare", metavar="LAW,LAW",
+              help="Laws (levels of controller.law) the tracking figure compares, in the first cell of every "
+                   "other axis (default: the campaign's first law and its last).")
+def report_cmd(out, metrics, overlay, compare):
     """Summary by axis, one figure per metric (PNG at 300 dpi and SVG) and OUT/report/index.html.
 
     No axis is averaged over but a replicate one (sim.seed, or random values), and that only
@@ -24,7 +27,8 @@ def report_cmd(out, metrics, overlay):
     import pandas as pd
     from crtube.campaigns import report
     with reported_errors():
-        r = report.report(out, metrics=metrics or None, overlay=overlay)
+        r = report.report(out, metrics=metrics or None, overlay=overlay,
+                          compare=compare.split(",") if compare is not None else None)
         counts = ", ".join(f"{n} {s}" for s, n in r.counts.items() if n)
         total = sum(r.counts.values())
         click.echo(f"{total} run{'' if total == 1 else 's'}: {counts}")

@@ -339,6 +339,21 @@ def test_the_tracking_figure_compares_the_proposed_law_with_pt_smc_in_the_first_
 
 
 @pytest.mark.campaign
+def test_the_tracking_figure_compares_the_laws_asked_for(copy):
+    out = copy("LAWS")
+    res = CliRunner().invoke(cli, ["campaign", "report", str(out), "--metric", "int_u2", "--compare", "pt_smc,proposed"])
+    assert res.exit_code == 0, res.output
+    assert (out / "report" / "tracking_pt_smc_vs_proposed.png").is_file()
+    assert not (out / "report" / "tracking_proposed_vs_pt_smc.png").exists()
+    p = _plot(report.report(out, metrics=["int_u2"], compare=["pt_smc"]), "tracking_pt_smc")
+    runs = pd.read_parquet(out / "runs.parquet").set_index("run_id")
+    assert list(runs.loc[p.points["run_id"], "controller.law"]) == ["pt_smc"]
+    for bad, word in (("proposed,robust", "'robust'"), ("proposed,proposed", "twice"), (",", "LAW,LAW")):
+        res = CliRunner().invoke(cli, ["campaign", "report", str(out), "--compare", bad])
+        assert res.exit_code == 2 and res.output.strip().count("\n") == 0 and word in res.output, res.output
+
+
+@pytest.mark.campaign
 def test_the_command_prints_counts_and_summary_and_refuses_an_unknown_metric(copy):
     out = copy("LAWS")
     rid = pd.read_parquet(out / "runs.parquet").run_id[0]

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 from crtube.campaigns import load, run
@@ -21,6 +22,15 @@ def quick(tmp_path_factory) -> Path:
     outcome = run(load(QUICK), out, workers=2)
     assert outcome.exit_code() in (0, 1)     # 1: the paper's law diverges in some cells, as it should
     return out
+
+
+def test_the_capacity_is_the_peak_of_the_laws_restoring_force():
+    """g* = max of eps (1 - eps) ln(eps / (1 - eps)); at the paper's gains g* delta (delta + gamma) Delta_b
+    is 2.241 rad/s^2 (docs/robustness.md)."""
+    from crtube.controller import capacity, paper_case
+    eps = np.linspace(0.5, 1.0, 200_001)[1:-1]
+    assert capacity.G_STAR == pytest.approx(np.max(eps * (1 - eps) * np.log(eps / (1 - eps))), abs=1e-4)
+    assert capacity.acceleration(paper_case(1).controller) == pytest.approx(2.241, rel=1e-3)
 
 
 @pytest.mark.campaign

@@ -1,0 +1,211 @@
+"""Robustness maps: the signed tube margin per (law, h) over one or two swept numeric axes, and,
+over a sine torque's frequency and amplitude, the largest amplitude each law holds beside the
+paper's law's predicted capacity (``crtube.controller.capacity``)."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from crtube.controller import capacity
+
+from .factors import Factor, is_json, missing
+from .figures import Plot, save
+
+MAP_PANELS = ("controller.law", "sim.h")
+_MAP_MARKS = {"diverged": ("0.15", "xx", "white"), "refused": ("0.85", "\\\\\\\\", "0.2"),
+              "failed": ("#f0c000", "..", "0.1"), "timeout": ("#f0c000", "++", "0.1")}
+
+
+def _map_axes(factors: list[Factor]) -> tuple[list[Factor], Factor, Factor | None] | None:
+    """(panel factors, x, y) when the campaign is a robustness map: sim.h swept (controller.law too,
+    or not), and one or two numeric axes besides, nothing else."""
+    names = [f.name for f in factors]
+    if "sim.h" not in names:
+        return None
+    panels = [f for f in factors if f.name in MAP_PANELS]
+    rest = [f for f in factors if f.name not in MAP_PANELS]
+    if not 1 <= len(rest) <= 2 or not all(f.numeric for f in rest):
+        return None
+    if len(rest) == 1:
+        return panels, rest[0], None
+    x, y = rest
+    if x.name.endswith(".amplitude") and not y.name.endswith(".amplitude"):    # amplitude goes up the map
+        x, y = y, x
+    return panels, x, y
+
+
+def _edges(levels: list[float]) -> tuple[np.ndarray, bool]:
+    """Cell edges around each level (geometric midpoints on a log axis) and whether the axis is log."""
+    v = np.asarray(levels, dtype=float)
+    log = len(v) > 1 and v.min() > 0 and v.max() / v.min() > 4      # a positive axis over a factor of 4
+    if len(v) == 1:
+        return (np.array([v[0] * 0.5, v[0] * 1.5]) if v[0] > 0 else np.array([v[0] - 0.5, v[0] + 0.5])), False
+    t = np.log(v) if log else v
+    mid = (t[1:] + t[:-1]) / 2
+    e = np.concatenate([[t[0] - (mid[0] - t[0])], mid, [t[-1] + (t[-1] - mid[-1])]])
+    return (np.exp(e) if log else e), log
+
+
+def _unflatten(row: pd.Series, prefix: str) -> dict:
+    """The fields ``prefix.*`` of a runs.parquet row as a dict, list columns ``a[0]``, ``a[1]`` as lists."""
+    out: dict = {}
+    for c, v in row.items():
+        if not isinstance(c, str) or not c.startswith(prefix + ".") or missing(v):
+            continue
+        key = c[len(prefix) + 1:]
+        m = re.fullmatch(r"(\w+)\[(\d+)\]", key)
+        if m:
+            out.setdefault(m.group(1), {})[int(m.group(2))] = v
+        elif "." not in key:
+            out[key] = json.loads(v) if is_json(v) else v
+    return {k: [v[i] for i in sorted(v)] if isinstance(v, dict) else v for k, v in out.items()}
+
+
+def capacity_torque(row: pd.Series, frequency) -> np.ndarray:
+    """The paper's law's capacity (``capacity.sine_torque``) at ``frequency`` [Hz], for the scenario
+    of a runs.parquet row and the joints of its swept component (both when it names none)."""
+    joints = [int(v) for k, v in row.items() if isinstance(k, str) and re.fullmatch(
+        r"disturbances\.components\.\w+\.joints\[\d+\]", k) and not missing(v)] or [1, 2]
+    return capacity.sine_torque(_unflatten(row, "controller"), _unflatten(row, "reference"), _unflatten(row, "model"),
+                                joints, frequency)
+
+
+def _resolved_row(w: pd.DataFrame, law: Factor | None, level) -> pd.Series | None:
+    """A run of this law whose scenario was resolved (a refused cell's row has no controller fields)."""
+    d = w[(w[law.key] == level) if law is not None else np.ones(len(w), bool)]
+    d = d[d["controller.delta"].notna()] if "controller.delta" in d.columns else d.iloc[:0]
+    return d.iloc[0] if len(d) else None
+
+
+def _signed_margin(w: pd.DataFrame) -> pd.Series:
+    return np.minimum(w["min_margin_1"], w["min_margin_2"]).where(w["__valid"])
+
+
+def _map_figure(folder: Path, w: pd.DataFrame, panels: list[Factor], x: Factor, y: Factor | None) -> Plot:
+    from matplotlib import colormaps
+    from matplotlib.colors import TwoSlopeNorm
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+    w = w.assign(__margin=_signed_margin(w) * 1e3)             # mrad
+    law = next((f for f in panels if f.name == "controller.law"), None)
+    hf = next(f for f in panels if f.name == "sim.h")
+    rows = law.levels if law is not None else [None]
+    xe, xlog = _edges(x.levels)
+    ye, ylog = _edges(y.levels) if y is not None else (np.array([0.0, 1.0]), False)
+    values = w["__margin"].dropna()
+    lo, hi = (float(values.min()), float(values.max())) if len(values) else (-1.0, 1.0)
+    norm = TwoSlopeNorm(vcenter=0.0, vmin=min(lo, -1e-3), vmax=max(hi, 1e-3))
+    cmap = colormaps["RdBu"]
+    fig = Figure(figsize=(3.3 * len(hf.levels) + 1.8, 2.9 * len(rows) + 1.1), layout="constrained")
+    axs = fig.subplots(len(rows), len(hf.levels), squeeze=False, sharex=True, sharey=True)
+    points, seen, mesh = [], set(), None
+    capacity = x.name.endswith(".frequency") and y is not None and y.name.endswith(".amplitude")
+    for (r, lv), (k, hv) in itertools.product(enumerate(rows), enumerate(hf.levels)):
+        ax = axs[r, k]
+        d = w[(w[hf.key] == hv) & ((w[law.key] == lv) if law is not None else True)]
+        arr = np.full((len(y.levels) if y is not None else 1, len(x.levels)), np.nan)
+        for (j, yv), (i, xv) in itertools.product(enumerate(y.levels if y is not None else [None]),
+                                                  enumerate(x.levels)):
+            c = d[(d[x.key] == xv) & ((d[y.key] == yv) if y is not None else True)]
+            if c.empty:
+                continue
+            ok = c["__margin"].dropna()
+            status = c["status"].value_counts().idxmax() if ok.empty else ""
+            points.append({"controller.law": lv, "sim.h": hv, x.name: xv, **({y.name: yv} if y else {}),
+                           "signed_margin": float(ok.mean()) / 1e3 if len(ok) else math.nan,
+                           "status": ", ".join(f"{n} {s}" for s, n in c["status"].value_counts().items())})
+            if len(ok):
+                arr[j, i] = ok.mean()
+                continue
+            face, hatch, _ = _MAP_MARKS.get(status, ("0.6", "", "black"))
+            seen.add(status)
+            ax.fill_between([xe[i], xe[i + 1]], ye[j], ye[j + 1], facecolor=face, hatch=hatch, edgecolor="0.5",
+                            lw=0)
+        mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(arr), cmap=cmap, norm=norm, edgecolors="0.7", lw=0.3)
+        if capacity and lv == "proposed" and (ref := _resolved_row(w, law, lv)) is not None:
+            f = np.geomspace(xe[0], xe[-1], 200) if xlog else np.linspace(xe[0], xe[-1], 200)
+            ax.plot(f, capacity_torque(ref, f), color="black", lw=1.4, ls="--")
+        if xlog:
+            ax.set_xscale("log")
+        if ylog:
+            ax.set_yscale("log")
+        ax.set_xlim(xe[0], xe[-1])
+        ax.set_ylim(ye[0], ye[-1])
+        ax.set_title(" · ".join(t for t in ((law.tag(lv) if law is not None else ""), hf.tag(hv)) if t),
+                     fontsize=8)
+        if r == len(rows) - 1:
+            ax.set_xlabel(x.title, fontsize=8)
+        if k == 0:
+            ax.set_ylabel(y.title if y is not None else "", fontsize=8)
+        if y is None:
+            ax.set_yticks([])
+        ax.tick_params(labelsize=7)
+    handles: list = [Patch(facecolor=_MAP_MARKS[s][0], hatch=_MAP_MARKS[s][1], edgecolor="0.5", label=s)
+                     for s in _MAP_MARKS if s in seen]
+    if capacity and "proposed" in rows:
+        handles.append(Line2D([], [], color="black", ls="--", lw=1.4, label="capacity of the paper's law\n"
+                              "g*·δ(δ+γ)·Δb through M,\n× |jω+δ|/δ"))
+    if handles:
+        fig.legend(handles=handles, loc="outside right upper", fontsize=7, frameon=False,
+                   title="no margin (run did not complete)", title_fontsize=7)
+    label = "signed min tube margin, both joints [mrad] (< 0: depth outside)"
+    if mesh is not None:
+        fig.colorbar(mesh, ax=list(axs.ravel()), shrink=0.8, location="right").set_label(label, fontsize=8)
+    title = f"robustness map: {x.short}{' × ' + y.short if y is not None else ''} per (law, h)"
+    fig.suptitle(title + "\ncolour: min(min_margin_1, min_margin_2), blue inside the tube, red outside", fontsize=9)
+    return Plot(save(fig, folder, "robustness_map"), title, label, x.title,
+                {x.name: "x axis", **({y.name: "map's vertical axis"} if y else {}),
+                 **{f.name: "panels" for f in panels}}, pd.DataFrame(points))
+
+
+def amplitude_held(w: pd.DataFrame, panels: list[Factor], x: Factor, y: Factor) -> pd.DataFrame:
+    """Per (law, h, frequency): the largest amplitude held (status ok at it and at every smaller one)
+    and the first amplitude that is not held, with its status."""
+    rows = []
+    keys = [f.key for f in panels] + [x.key]
+    for key, d in w.groupby(keys, sort=True):
+        key = key if isinstance(key, tuple) else (key,)
+        d = d.sort_values(y.key)
+        held, first, why = math.nan, math.nan, ""
+        for a, c in d.groupby(y.key, sort=True):
+            if (c["status"] == "ok").all():
+                held = a
+                continue
+            first, why = a, ", ".join(sorted(set(c["status"])))
+            break
+        rows.append({**{f.name: v for f, v in zip([*panels, x], key, strict=True)},
+                     "largest_amplitude_held": held, "first_not_held": first, "first_not_held_status": why})
+    return pd.DataFrame(rows)
+
+
+def robustness(folder: Path, w: pd.DataFrame, factors: list[Factor]) -> tuple[list[Plot], list[tuple]]:
+    """When the campaign is a robustness map: the map and, over a sine torque's frequency ×
+    amplitude, the table of the largest amplitude held (also amplitude_held.csv) as (heading,
+    text, table) for the page; nothing otherwise."""
+    found = _map_axes(factors)
+    if found is None or not {"min_margin_1", "min_margin_2"} <= set(w.columns):
+        return [], []
+    panels, x, y = found
+    plots = [_map_figure(folder, w, panels, x, y)]
+    if y is None or not (x.name.endswith(".frequency") and y.name.endswith(".amplitude")):
+        return plots, []
+    held = amplitude_held(w, panels, x, y)
+    if "controller.law" in held.columns:
+        law_f = next(f for f in panels if f.name == "controller.law")
+        ref = _resolved_row(w, law_f, "proposed") if "proposed" in law_f.levels else None
+        held["capacity_proposed"] = [
+            float(capacity_torque(ref, r[x.name])) if ref is not None and r["controller.law"] == "proposed"
+            else math.nan for _, r in held.iterrows()]
+    held.to_csv(folder / "amplitude_held.csv", index=False)
+    return plots, [("Largest amplitude held",
+                    (f"Per (law, h, {x.short}): the largest {y.short} [N·m] at which the run, and every "
+                     "run at a smaller one, stays in the tube (status ok), and the first that does not; "
+                     "capacity_proposed is the paper's law's predicted limit (the dashed line of the map). "
+                     "Also in amplitude_held.csv."), held)]
