@@ -23,10 +23,15 @@ RANK = {package: rank for rank, package in enumerate(LAYERS)}
 
 
 def modules() -> dict[str, Path]:
+    """Every module of each layer, those of its sub-packages (campaigns/report/) too."""
     out = {}
     for package, folder in LAYERS.items():
-        for path in sorted((ROOT / folder).glob("*.py")):
-            out[package if path.stem == "__init__" else f"{package}.{path.stem}"] = path
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            parts = path.relative_to(ROOT / folder).with_suffix("").parts
+            if not all((ROOT / folder / Path(*parts[:i]) / "__init__.py").is_file() for i in range(1, len(parts))):
+                continue    # a folder that is no package (docs/examples, scripts)
+            names = parts[:-1] if parts[-1] == "__init__" else parts
+            out[".".join((package, *names))] = path
     return out
 
 
@@ -34,7 +39,11 @@ MODULES = modules()
 
 
 def package_of(module: str) -> str:
-    return module if module in LAYERS else module.rsplit(".", 1)[0]
+    return module if module in LAYERS or MODULES[module].name == "__init__.py" else module.rsplit(".", 1)[0]
+
+
+def layer_of(module: str) -> str:
+    return max((p for p in LAYERS if module == p or module.startswith(p + ".")), key=len)
 
 
 def imports(module: str, path: Path) -> set[str]:
@@ -69,10 +78,11 @@ GRAPH = {m: imports(m, p) for m, p in MODULES.items()}
 
 def test_the_graph_sees_the_package():
     assert len(MODULES) > 40 and "crtube.controller.fmu_session" in GRAPH["crtube.controller.simulate"]
+    assert {"crtube.campaigns.report.figures", "crtube.campaigns.runner"} <= GRAPH["crtube.campaigns.report"]
 
 
 def test_no_import_points_up():
-    up = sorted((m, t) for m, ts in GRAPH.items() for t in ts if RANK[package_of(t)] > RANK[package_of(m)])
+    up = sorted((m, t) for m, ts in GRAPH.items() for t in ts if RANK[layer_of(t)] > RANK[layer_of(m)])
     assert up == []
 
 
