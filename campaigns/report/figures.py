@@ -322,8 +322,6 @@ def metric_figure(folder: Path, w: pd.DataFrame, factors: list[Factor], layout: 
                 pd.DataFrame(d.points))
 
 
-
-
 # ---- time series: tracking, tube, torque ---------------------------------------------------------
 
 def _tracking_plot(out: Path, folder: Path, chosen: list[tuple[str, str]], title: str, name: str) -> Plot:
