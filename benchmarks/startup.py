@@ -37,8 +37,8 @@ def worker_startup(env: dict) -> float:
             "from crtube.campaigns.task import Task\n"
             "from crtube.controller import paper_case\n"
             "sc = paper_case(1).with_overrides(['sim.duration=0.01'])\n"
-            "out = list(executor.run_local([Task(0, identity.run_id(sc), sc, False)], workers=1))\n"
-            "assert out[0]['status'] == 'ok', out\n"
+            "out = list(executor.LocalExecutor(workers=1).run([Task(0, identity.run_id(sc), sc, False)]))\n"
+            "assert out[0].status == 'ok', out\n"
             "print(time.perf_counter() - t0)")
     res = subprocess.run([sys.executable, "-c", code], env=env, check=True, capture_output=True, text=True)
     return float(res.stdout.strip().splitlines()[-1])

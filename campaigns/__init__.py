@@ -2,8 +2,8 @@
 
 - :mod:`spec` — parse, validate and expand a campaign file (nothing is evaluated as code)
 - :mod:`identity` — run ids and provenance checksums
-- :mod:`task` — one run inside a worker, its outcome as plain data
-- :mod:`executor` — the supervised local process pool, and Dask
+- :mod:`task` — what an executor takes and gives (Task, RunOutcome, the Executor protocol), one run inside a worker
+- :mod:`executor`, :mod:`dask_executor` — the two executors: the supervised local process pool, and Dask
 - :mod:`store` — the output folder: journal, time series, runs.parquet, manifest
 - :mod:`runner` — plan, run, resume, status
 - :mod:`report` — summaries and figures of a finished campaign

@@ -1,5 +1,6 @@
-"""The Dask executor: runs sent to a Dask cluster (``crtube[dask]``), outcomes yielded as they
-finish; the coordinating process stays the only writer.
+"""The Dask executor: runs sent to a Dask cluster (``crtube[dask]``), each run's ``RunOutcome``
+yielded as it finishes (``task.Executor``); the coordinating process stays the only writer: it
+puts each run's time series, which comes back with its outcome, into the store.
 
 Only what a worker produced is yielded: the outcome of ``task.run_task``, or a ``failed``
 outcome for a run whose workers kept dying (dask's KilledWorker). Everything else stops the
@@ -37,12 +38,15 @@ import os
 import pickle
 import socket
 import time
+from collections.abc import Iterator, Sequence
+from dataclasses import replace
 from pathlib import Path
 
 from crtube.controller.status import Status
 from crtube.fmu.checksum import file_sha256, sha256
 
 from . import task as T
+from .store import Store
 
 CONNECT_TIMEOUT = 10.0     # [s] to reach the scheduler
 WAIT_FOR_WORKERS = 120.0   # [s] with no worker of this build connected: refuse (CRTUBE_DASK_WAIT overrides)
@@ -173,7 +177,8 @@ def _remote():
             import pickle
 
             from crtube.campaigns.task import run_task
-            return {"worker": worker.address, "outcome": run_task(pickle.loads(payload))}
+            outcome, record = run_task(pickle.loads(payload))
+            return {"worker": worker.address, "outcome": outcome, "record": record}
         except Exception as exc:  # noqa: BLE001 -- run_task never raises: this is the worker's trouble, not the run's
             return {"worker": worker.address, "crashed": f"{type(exc).__name__}: {' '.join(str(exc).split())[:300]}"}
 
@@ -323,7 +328,7 @@ def _settle(fut, t: T.Task, lost):
         raise lost() from None  # the outcome was lost with the connection
 
 
-def _outcome(res: dict, t: T.Task, want: dict) -> dict:
+def _outcome(res: dict, t: T.Task, want: dict) -> T.RunOutcome:
     """The run's outcome from what its worker returned, once the worker's build is checked."""
     worker = res["worker"]
     if "refused" in res:
@@ -334,9 +339,9 @@ def _outcome(res: dict, t: T.Task, want: dict) -> dict:
     if "crashed" in res:
         raise RuntimeError(f"crtube: Dask worker {worker}: failed to run run {t.index} ({res['crashed']})")
     out = res["outcome"]
-    if (out["fmu_checksum"], out["code_checksum"]) != (want["fmu_checksum"], want["code_checksum"]):
-        raise RuntimeError(_mismatch(worker, {"crtube": want["crtube"], "fmu_checksum": out["fmu_checksum"],
-                                              "code_checksum": out["code_checksum"]}, want))
+    if (out.fmu_checksum, out.code_checksum) != (want["fmu_checksum"], want["code_checksum"]):
+        raise RuntimeError(_mismatch(worker, {"crtube": want["crtube"], "fmu_checksum": out.fmu_checksum,
+                                              "code_checksum": out.code_checksum}, want))
     return out
 
 
@@ -360,58 +365,68 @@ def _deaths(exc: BaseException) -> int:
     return failures + 1 if isinstance(failures, int) else 1
 
 
-def _killed(t: T.Task, exc: BaseException, deaths: int) -> dict:
+def _killed(t: T.Task, exc: BaseException, deaths: int) -> T.RunOutcome:
     """KilledWorker as a one-line ``failed`` outcome: the run was running when its workers died."""
     worker = getattr(getattr(exc, "last_worker", None), "address", None) or "unknown"
     return T.failed(t, Status.failed, f"killed a Dask worker {deaths} time{'s' if deaths != 1 else ''} "
                                       f"(the last: {worker})")
 
 
-def run_dask(tasks, *, scheduler: str | None = None, workers: int | None = None, expected=None,
-             wait: float | None = None):
-    """Yield outcomes from a Dask cluster: ``scheduler`` (tcp://HOST:PORT) or a LocalCluster.
+class DaskExecutor:
+    """Runs tasks on a Dask cluster: ``scheduler`` (tcp://HOST:PORT), or a LocalCluster of
+    ``workers`` processes; the series that come back are written into ``store`` (needed only by
+    tasks that record).
 
     ``expected`` = (fmu_checksum, code_checksum), by default this process's; a worker that runs
     another build, or none, is refused. ``wait`` [s]: how long to wait with no worker of this
     build connected (default: $CRTUBE_DASK_WAIT, else WAIT_FOR_WORKERS)."""
-    try:
-        from dask.distributed import Client, LocalCluster, as_completed
-    except ImportError:
-        raise ValueError("--executor dask: dask is not installed (pip install 'crtube[dask]')") from None
-    tasks = list(tasks)
-    if not tasks:
-        return
-    want = _expected(expected)
-    patience = _wait_for_workers(wait)
-    if scheduler is not None:
-        check_scheduler(scheduler, CONNECT_TIMEOUT)
-    with _quiet():
-        cluster = client = None
+
+    def __init__(self, store: Store | None = None, *, scheduler: str | None = None, workers: int | None = None,
+                 expected: tuple[str, str] | None = None, wait: float | None = None):
+        self.store, self.scheduler, self.workers, self.expected, self.wait = store, scheduler, workers, expected, wait
+
+    def run(self, tasks: Sequence[T.Task]) -> Iterator[T.RunOutcome]:
+        tasks = list(tasks)
+        if not tasks:
+            return
         try:
-            if scheduler is None:
-                import dask
-                with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):  # no run queued on a worker
-                    cluster = LocalCluster(n_workers=min(workers or os.cpu_count() or 1, len(tasks)), threads_per_worker=1,
-                                           processes=True, dashboard_address=None)
-                address = cluster.scheduler_address
-            else:
-                address = scheduler
+            from dask.distributed import Client, LocalCluster, as_completed
+        except ImportError:
+            raise ValueError("--executor dask: dask is not installed (pip install 'crtube[dask]')") from None
+        if self.store is None and any(t.record for t in tasks):
+            raise ValueError("DaskExecutor: tasks that record need a store to write their series into")
+        want = _expected(self.expected)
+        patience = _wait_for_workers(self.wait)
+        if self.scheduler is not None:
+            check_scheduler(self.scheduler, CONNECT_TIMEOUT)
+        with _quiet():
+            cluster = client = None
             try:
-                client = Client(address, timeout=CONNECT_TIMEOUT, set_as_default=False)
-            except OSError as exc:  # it answered check_scheduler a moment ago
-                raise RuntimeError(f"crtube: cannot reach the Dask scheduler at {address} "
-                                   f"({type(exc).__name__}: {exc})") from None
-            yield from _run(client, as_completed, tasks, address, want, patience)
-        finally:
-            with contextlib.suppress(Exception):
-                if client is not None:
-                    client.close(timeout=5)
-            with contextlib.suppress(Exception):
-                if cluster is not None:
-                    cluster.close(timeout=10)
+                if self.scheduler is None:
+                    import dask
+                    with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):  # no run queued on a worker
+                        cluster = LocalCluster(n_workers=min(self.workers or os.cpu_count() or 1, len(tasks)),
+                                               threads_per_worker=1, processes=True, dashboard_address=None)
+                    address = cluster.scheduler_address
+                else:
+                    address = self.scheduler
+                try:
+                    client = Client(address, timeout=CONNECT_TIMEOUT, set_as_default=False)
+                except OSError as exc:  # it answered check_scheduler a moment ago
+                    raise RuntimeError(f"crtube: cannot reach the Dask scheduler at {address} "
+                                       f"({type(exc).__name__}: {exc})") from None
+                yield from _run(client, as_completed, tasks, address, want, patience, self.store)
+            finally:
+                with contextlib.suppress(Exception):
+                    if client is not None:
+                        client.close(timeout=5)
+                with contextlib.suppress(Exception):
+                    if cluster is not None:
+                        cluster.close(timeout=10)
 
 
-def _run(client, as_completed, tasks: list[T.Task], address: str, want: dict, patience: float):
+def _run(client, as_completed, tasks: list[T.Task], address: str, want: dict, patience: float,
+         store: Store | None) -> Iterator[T.RunOutcome]:
     yielded = 0
 
     def lost() -> RuntimeError:
@@ -462,6 +477,9 @@ def _run(client, as_completed, tasks: list[T.Task], address: str, want: dict, pa
                 yield _killed(t, res, killed[t.run_id])
                 continue
             out = _outcome(res, t, want)
+            if res["record"] is not None:
+                assert store is not None  # DaskExecutor.run refuses tasks that record without one
+                out = replace(out, series=store.write_series(t.run_id, res["record"]))
             yielded += 1
             yield out
         if again and alone is None:  # one at a time, so that a killer run takes no other run down with it

@@ -1,5 +1,5 @@
-"""The local executor (the default): a supervised pool of worker processes, yielding outcomes
-(dicts of task.run_task) as they finish.
+"""The local executor (the default): a supervised pool of worker processes, yielding each run's
+``RunOutcome`` as it finishes (``task.Executor``).
 
 Each worker is one process that keeps its FMU instance and compiled loop between runs. A worker
 that dies costs only the run it had: that run is given to a fresh worker, and a run that kills
@@ -7,7 +7,7 @@ two workers is recorded as failed. A run's time budget (``Task.timeout``) is enf
 loop, which stops with status ``timeout``; a worker that does not answer within twice the budget
 plus HUNG_GRACE (a run stuck outside the loop) is stopped, and the run recorded as ``timeout``.
 
-Given the campaign's store, each worker writes its run's time series itself before it reports,
+Each worker writes its run's time series into the campaign's store itself before it reports,
 and sends back only the outcome with the series' size and SHA-256: a 1 kHz run's record is
 megabytes, and carrying it through the coordinator's pipe and writing it there serialized the
 pool on one process. The coordinator stays the only writer of the journal (whose syncs put the
@@ -22,6 +22,8 @@ import multiprocessing as mp
 import os
 import signal
 import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import replace
 from multiprocessing.connection import wait
 
 from crtube.controller.status import Status
@@ -66,13 +68,14 @@ def _worker_main(conn, parent: int, store: Store | None) -> None:
             # Nothing is left to flush (every series was written and closed before its outcome
             # was sent), and the interpreter's teardown would hold the campaign's end ~0.5 s.
             os._exit(0)
-        outcome = T.run_task(item)
-        if store is not None and (data := outcome.pop("timeseries")) is not None:
+        outcome, data = T.run_task(item)
+        if store is not None and data is not None:
             try:
-                outcome["series"] = store.write_series(item.run_id, data)
+                outcome = replace(outcome, series=store.write_series(item.run_id, data))
             except OSError as exc:  # a full disk: the campaign's failure, not this run's
                 conn.send(("oserror", exc))
                 continue
+            del data  # the record's memory goes back before the next run allocates its own
         conn.send(("done", outcome))
 
 
@@ -97,14 +100,28 @@ class _Worker:
         self.conn.close()
 
 
-def run_local(tasks, *, workers: int | None = None, expected=None, on_start=None, store: Store | None = None):
-    """Yield outcomes of ``tasks`` run on ``workers`` processes (default: all cores).
+class LocalExecutor:
+    """Runs tasks on ``workers`` processes (default: all cores), each writing its runs' time
+    series into ``store`` (needed only by tasks that record).
 
     ``expected`` = (fmu_checksum, code_checksum): a worker reporting others is refused.
-    ``on_start(pid, task)`` is called as each run is handed to a worker. With ``store``, workers
-    write each time series there and an outcome carries ``series`` (what Store.write_series
-    returned) instead of the bytes in ``timeseries``; a worker's failure to write (a full disk)
-    is raised here as the OSError it was."""
+    ``on_start(pid, task)`` is called as each run is handed to a worker. A worker's failure to
+    write a series (a full disk) is raised by ``run`` as the OSError it was."""
+
+    def __init__(self, store: Store | None = None, *, workers: int | None = None,
+                 expected: tuple[str, str] | None = None, on_start: Callable[[int, T.Task], None] | None = None):
+        self.store, self.workers, self.expected, self.on_start = store, workers, expected, on_start
+
+    def run(self, tasks: Sequence[T.Task]) -> Iterator[T.RunOutcome]:
+        if not tasks:
+            return
+        if self.store is None and any(t.record for t in tasks):
+            raise ValueError("LocalExecutor: tasks that record need a store to write their series into")
+        yield from _supervise(tasks, self.store, self.workers, self.expected, self.on_start)
+
+
+def _supervise(tasks: Sequence[T.Task], store: Store | None, workers: int | None, expected, on_start
+               ) -> Iterator[T.RunOutcome]:
     ctx = mp.get_context("spawn")  # a clean interpreter per worker: no inherited FMU handles or locks
     pending = collections.deque(tasks)
     n = max(1, min(workers or os.cpu_count() or 1, len(pending)))
@@ -114,9 +131,9 @@ def run_local(tasks, *, workers: int | None = None, expected=None, on_start=None
 
     def feed(w: _Worker) -> None:
         if w.ready and w.task is None and pending:
-            w.give(pending.popleft())
+            w.give(task := pending.popleft())
             if on_start:
-                on_start(w.proc.pid, w.task)
+                on_start(w.proc.pid, task)
 
     try:
         while pending or any(w.task for w in pool):

@@ -22,7 +22,7 @@ from crtube.controller.status import Status
 
 from . import dask_executor, executor, identity, spec
 from .store import Store, flatten, now
-from .task import Task
+from .task import Executor, RunOutcome, Task
 
 EXECUTORS = ("local", "dask")
 
@@ -73,13 +73,13 @@ def _show(v):
     return v if isinstance(v, (int, float, str, bool)) else str(v)
 
 
-def _row(run: spec.Run, rid: str, outcome: dict, campaign: spec.Campaign) -> dict:
-    status = Status(outcome["status"])
-    metrics = outcome["metrics"]
-    row = {"run_id": rid, "scenario_id": identity.scenario_id(_key(run)), "index": run.index,
-           "status": str(status), "valid": status.completed, "message": " ".join(str(outcome["message"]).split()),
-           "t_reached": metrics.get("t_reached"), "wall_time": outcome["wall_time"], "worker_pid": outcome["pid"],
-           "noise_seed": identity.noise_seed(rid), "crtube_version": identity.versions()["crtube"],
+def _row(run: spec.Run, outcome: RunOutcome, campaign: spec.Campaign) -> dict:
+    status = Status(outcome.status)
+    metrics = outcome.metrics
+    row = {"run_id": outcome.run_id, "scenario_id": identity.scenario_id(_key(run)), "index": run.index,
+           "status": str(status), "valid": status.completed, "message": " ".join(str(outcome.message).split()),
+           "t_reached": metrics.get("t_reached"), "wall_time": outcome.wall_time, "worker_pid": outcome.pid,
+           "noise_seed": identity.noise_seed(outcome.run_id), "crtube_version": identity.versions()["crtube"],
            "fmu_checksum": identity.fmu_checksum(), "code_checksum": identity.code_checksum(),
            "campaign": campaign.name, "zip": run.zip_label, **_law_columns(outcome)}
     flatten("", run.tables if run.scenario is None else identity.scenario_key(run.scenario), row)
@@ -88,10 +88,10 @@ def _row(run: spec.Run, rid: str, outcome: dict, campaign: spec.Campaign) -> dic
     return row
 
 
-def _law_columns(outcome: dict) -> dict:
+def _law_columns(outcome: RunOutcome) -> dict:
     """Which law produced the run, as the worker reported it: a plug-in's package and versions."""
-    law = outcome.get("law") or {}
-    return {"law_path": outcome.get("law_path"), "law_package": law.get("package"),
+    law = outcome.law or {}
+    return {"law_path": outcome.law_path, "law_package": law.get("package"),
             "law_package_version": law.get("package_version"), "law_version": law.get("law_version")}
 
 
@@ -193,27 +193,16 @@ def run(campaign: spec.Campaign, out: str | Path, *, workers: int | None = None,
         by_id = dict(zip(ids, campaign.runs, strict=True))
         for rid, r in by_id.items():
             if r.refused is not None and rid not in done:
-                refused: dict = {"status": Status.refused, "message": r.refused, "metrics": {}, "wall_time": None,
-                           "pid": None}
-                store.record(_row(r, rid, refused, campaign), None)
+                store.record(_row(r, RunOutcome(rid, r.index, Status.refused, r.refused), campaign), None)
                 done[rid] = {"status": Status.refused}
         tasks = [Task(r.index, rid, r.scenario, campaign.record, campaign.timeout, identity.law_identity(r.scenario))
                  for rid, r in by_id.items() if rid not in done and r.scenario is not None]
-        expected = (identity.fmu_checksum(), identity.code_checksum())
-        if not tasks:
-            outcomes: object = iter(())
-        elif executor_name == "dask":
-            outcomes = dask_executor.run_dask(tasks, scheduler=scheduler, workers=workers, expected=expected)
-        else:
-            outcomes = executor.run_local(tasks, workers=workers, expected=expected, store=store)
         started, finished, counts = time.monotonic(), 0, Counter[str]()
         try:
-            for o in outcomes:  # type: ignore[attr-defined]
-                data = o.pop("timeseries", None)  # bytes come back from Dask; local workers wrote theirs
-                series = store.write_series(o["run_id"], data) if data is not None else o.pop("series", None)
-                store.record(_row(by_id[o["run_id"]], o["run_id"], o, campaign), series)
+            for o in _executor(executor_name, store, workers, scheduler).run(tasks):
+                store.record(_row(by_id[o.run_id], o, campaign), o.series)
                 finished += 1
-                counts[str(o["status"])] += 1
+                counts[str(o.status)] += 1
                 if progress:
                     rate = (time.monotonic() - started) / finished
                     progress(finished, dict(counts), len(tasks), rate * (len(tasks) - finished))
@@ -226,6 +215,13 @@ def run(campaign: spec.Campaign, out: str | Path, *, workers: int | None = None,
                      recorded=len(df))
             store.write_manifest(m)
     return Outcome(len(ids), m["counts"], len(ids) - len(tasks), store.out, df)
+
+
+def _executor(name: str, store: Store, workers: int | None, scheduler: str | None) -> Executor:
+    expected = (identity.fmu_checksum(), identity.code_checksum())
+    if name == "dask":
+        return dask_executor.DaskExecutor(store, scheduler=scheduler, workers=workers, expected=expected)
+    return executor.LocalExecutor(store, workers=workers, expected=expected)
 
 
 def _consolidate(store: Store, campaign: spec.Campaign) -> pd.DataFrame:

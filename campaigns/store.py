@@ -27,6 +27,7 @@ import json
 import os
 import time
 from collections.abc import Iterator
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -52,6 +53,13 @@ RUN_COLUMNS: dict[str, tuple[str, str]] = {
     "law_path": ("str", ""), "law_package": ("str", ""), "law_package_version": ("str", ""), "law_version": ("str", ""),
     **METRICS,
 }
+
+
+@dataclass(frozen=True)
+class SeriesFile:
+    """A run's time series as it lies in OUT: what its journal entry records to check it by."""
+    size: int    # [bytes]
+    sha256: str  # of the file's content
 
 
 class FolderInUse(ValueError):
@@ -215,27 +223,27 @@ class Store:
         except OSError:
             return False
 
-    def write_series(self, run_id: str, data: bytes) -> dict:
-        """Put one run's time series (a Parquet file's bytes) in place and return what its journal
-        entry records of it (the sync after the entry puts both on disk). Local workers call this
-        themselves, so only a small row crosses their pipe; the coordinator calls it for runs
-        whose bytes come back (Dask)."""
+    def write_series(self, run_id: str, data) -> SeriesFile:
+        """Put one run's time series (a Parquet file's bytes, or any buffer of them) in place and
+        return what its journal entry records of it (the sync after the entry puts both on disk).
+        Local workers call this themselves, so only a small row crosses their pipe; the Dask
+        executor calls it in the coordinator for the bytes that come back."""
         d = self.series / f"run_id={run_id}"
         d.mkdir(exist_ok=True)
         write_bytes(d / "part-0.parquet", data)  # synced with its journal entry
-        return {"series_bytes": len(data), "series_sha256": sha256(data)}
+        return SeriesFile(memoryview(data).nbytes, sha256(data))
 
-    def record(self, row: dict, series: dict | None) -> None:
-        """Journal one finished run, whose time series (``series``: what ``write_series``
-        returned, or None for a run without one) is already written; sync as the module says."""
+    def record(self, row: dict, series: SeriesFile | None) -> None:
+        """Journal one finished run, whose time series (what ``write_series`` returned, or None
+        for a run without one) is already written; sync as the module says."""
         rid = row["run_id"]
-        d = self.series / f"run_id={rid}"
         if series is None:
+            d = self.series / f"run_id={rid}"
             (d / "part-0.parquet").unlink(missing_ok=True)  # a rerun without a record leaves no stale one
             with contextlib.suppress(OSError):
                 d.rmdir()
-            series = {"series_bytes": None, "series_sha256": None}
-        row = {**row, **series}
+        row = {**row, "series_bytes": None if series is None else series.size,
+               "series_sha256": None if series is None else series.sha256}
         write_bytes(self.journal / f"{rid}.json", json.dumps(row, default=_json_default, allow_nan=True).encode())
         self.unsynced += 1
         if self.unsynced >= SYNC_RUNS or time.monotonic() - self.synced_at >= SYNC_SECONDS:

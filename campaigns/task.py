@@ -1,4 +1,6 @@
-"""One campaign run inside a worker: the same ``simulate`` as ever, its outcome as plain data.
+"""What every executor takes and gives: a ``Task`` in, a ``RunOutcome`` out, and the
+``Executor`` protocol between them; ``run_task`` is one run inside a worker, the same
+``simulate`` as ever.
 
 Used by every executor (local pool, Dask), so a run gives the same numbers wherever it runs.
 """
@@ -8,14 +10,17 @@ from __future__ import annotations
 import os
 import time
 import traceback
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Protocol
 
 from crtube.controller.status import Status
 
 from . import identity
+from .store import SeriesFile
 
 if TYPE_CHECKING:
+    import pyarrow as pa
     from crtube.controller import Scenario
 
 
@@ -29,44 +34,62 @@ class Task:
     law: dict | None = None       # the plug-in law's identity the run id was made with (None: built-in)
 
 
-def run_task(task: Task) -> dict:
-    """Never raises: an exception inside the run is a ``failed`` outcome with its message."""
+@dataclass(frozen=True)
+class RunOutcome:
+    """How one run ended, as an executor yields it. ``pid``, ``wall_time`` and the checksums are
+    None for a run that never reported back (its worker was killed, or stopped at its timeout)
+    and for a campaign cell refused before it ran."""
+    run_id: str
+    index: int
+    status: Status
+    message: str
+    metrics: dict = field(default_factory=dict)  # the run's metrics (controller.metrics.METRICS), t_reached
+    wall_time: float | None = None               # [s] the run took in its worker
+    pid: int | None = None                       # of the worker
+    fmu_checksum: str | None = None              # the build the worker ran
+    code_checksum: str | None = None
+    law: dict | None = None                      # the plug-in law's identity the worker found (None: built-in)
+    law_path: str | None = None                  # how the law ran (Result.law_path)
+    series: SeriesFile | None = None             # its time series, already in OUT (None: no record)
+
+
+class Executor(Protocol):
+    """Runs tasks somewhere and yields their outcomes as they finish, each run's time series
+    already written into the campaign's store. What it cannot turn into an outcome (a worker of
+    another build, a lost cluster, a full disk) it raises, and the campaign stops."""
+
+    def run(self, tasks: Sequence[Task]) -> Iterator[RunOutcome]: ...
+
+
+def run_task(task: Task) -> tuple[RunOutcome, pa.Buffer | None]:
+    """The run's outcome and, if the task records, its time series encoded as a Parquet file
+    (``series`` is left for whoever writes it). Never raises: an exception inside the run is a
+    ``failed`` outcome with its message."""
     from crtube.controller import simulate
     started = time.perf_counter()
-    out = {"run_id": task.run_id, "index": task.index, "pid": os.getpid(), "fmu_checksum": identity.fmu_checksum(),
-           "code_checksum": identity.code_checksum()}
+    data = law = law_path = None
+    metrics: dict = {}
     try:
-        here = identity.law_identity(task.scenario)
-        out["law"] = here
-        if here != task.law:  # another version of the plug-in, on another host: not the run it names
-            out.update(status=Status.failed, metrics={}, timeseries=None,
-                       message=f"this worker's plug-in law is {_show(here)}, the run was planned with {_show(task.law)}")
+        law = identity.law_identity(task.scenario)
+        if law != task.law:  # another version of the plug-in, on another host: not the run it names
+            status = Status.failed
+            message = f"this worker's plug-in law is {_show(law)}, the run was planned with {_show(task.law)}"
         else:
             result = simulate(task.scenario, noise_seed=identity.noise_seed(task.run_id), timeout=task.timeout)
-            out.update(status=result.status, message=result.message, metrics=result.metrics(),
-                       timeseries=_parquet_bytes(result) if task.record else None, law_path=result.law_path)
+            status, message, metrics, law_path = result.status, result.message, result.metrics(), result.law_path
+            data = result.parquet_bytes() if task.record else None
     except Exception as exc:  # noqa: BLE001 -- a run that raises is recorded, never dropped
         last = traceback.extract_tb(exc.__traceback__)[-1]
-        out.update(status=Status.failed, message=f"{type(exc).__name__}: {exc} (at {os.path.basename(last.filename)}:"
-                                           f"{last.lineno})", metrics={}, timeseries=None)
-    out["wall_time"] = time.perf_counter() - started
-    return out
+        status, metrics, law_path, data = Status.failed, {}, None, None
+        message = f"{type(exc).__name__}: {exc} (at {os.path.basename(last.filename)}:{last.lineno})"
+    return RunOutcome(task.run_id, task.index, status, message, metrics, time.perf_counter() - started, os.getpid(),
+                      identity.fmu_checksum(), identity.code_checksum(), law, law_path), data
 
 
 def _show(law: dict | None) -> str:
     return "none" if law is None else f"{law['law']} {law['law_version']} from {law['package']} {law['package_version']}"
 
 
-def _parquet_bytes(result) -> bytes:
-    """The record as a Parquet file, encoded here in the worker: the coordinator, the only
-    writer, then only puts bytes on disk (this keeps it from becoming the bottleneck)."""
-    import io
-    buf = io.BytesIO()
-    result.to_parquet(buf)
-    return buf.getvalue()
-
-
-def failed(task: Task, status: Status, message: str) -> dict:
+def failed(task: Task, status: Status, message: str) -> RunOutcome:
     """The outcome of a run that never reported back (worker killed, timeout)."""
-    return {"run_id": task.run_id, "index": task.index, "pid": None, "fmu_checksum": None, "code_checksum": None,
-            "status": status, "message": message, "metrics": {}, "timeseries": None, "wall_time": None}
+    return RunOutcome(task.run_id, task.index, status, message)

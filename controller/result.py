@@ -48,8 +48,22 @@ class Result:
         return f"Result({self.scenario.name!r}, status={str(self.status)!r}, {len(self.series)} samples: {self.message})"
 
     def to_parquet(self, path) -> None:
+        import pyarrow.parquet as pq
+        # dictionary encoding finds nothing to share in float signals and cost most of a 1 kHz
+        # run's time (30 of 51 ms for 10 s at 1 ms records; benchmarks/campaign_throughput.py)
+        pq.write_table(self._table(), path, use_dictionary=False)
+
+    def parquet_bytes(self):
+        """What ``to_parquet`` writes, as a ``pyarrow.Buffer`` in memory (campaign workers hash
+        and write it themselves, or send it back)."""
         import pyarrow as pa
         import pyarrow.parquet as pq
+        sink = pa.BufferOutputStream()
+        pq.write_table(self._table(), sink, use_dictionary=False)
+        return sink.getvalue()
+
+    def _table(self):
+        import pyarrow as pa
         # straight from the columns: no pandas metadata to carry, and no conversion thread pool
         table = pa.table({c: self.series[c].to_numpy() for c in self.series.columns})
         meta = {b"crtube.units": json.dumps({c: UNITS.get(c, "1") for c in self.series.columns}).encode(),
@@ -58,9 +72,7 @@ class Result:
                 b"crtube.metrics": json.dumps(self._metrics).encode(), b"crtube.method": self.method.encode(),
                 b"crtube.solver": json.dumps(self.solver).encode(), b"crtube.law_path": self.law_path.encode(),
                 b"crtube.base_dir": json.dumps(self.scenario.base_dir).encode()}
-        # dictionary encoding finds nothing to share in float signals and cost most of a 1 kHz
-        # run's time (30 of 51 ms for 10 s at 1 ms records; benchmarks/campaign_throughput.py)
-        pq.write_table(table.replace_schema_metadata(meta), path, use_dictionary=False)
+        return table.replace_schema_metadata(meta)
 
     @classmethod
     def from_parquet(cls, path) -> Result:

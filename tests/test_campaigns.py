@@ -209,10 +209,10 @@ def test_a_killed_worker_costs_one_retried_run():
             killed.append(pid)
             os.kill(pid, signal.SIGKILL)
 
-    outcomes = list(executor.run_local(tasks, workers=2, on_start=kill_once))
+    outcomes = list(executor.LocalExecutor(workers=2, on_start=kill_once).run(tasks))
     assert killed
-    assert sorted(o["index"] for o in outcomes) == [0, 1, 2, 3]
-    assert all(o["status"] == "ok" for o in outcomes)
+    assert sorted(o.index for o in outcomes) == [0, 1, 2, 3]
+    assert all(o.status == "ok" for o in outcomes)
 
 
 @pytest.mark.campaign
@@ -223,9 +223,9 @@ def test_a_run_that_kills_two_workers_is_recorded_as_failed():
         if task.index == 2:
             os.kill(pid, signal.SIGKILL)
 
-    outcomes = {o["index"]: o for o in executor.run_local(tasks, workers=2, on_start=kill)}
-    assert outcomes[2]["status"] == "failed" and "killed a worker 2 times" in outcomes[2]["message"]
-    assert outcomes[0]["status"] == outcomes[1]["status"] == "ok"
+    outcomes = {o.index: o for o in executor.LocalExecutor(workers=2, on_start=kill).run(tasks)}
+    assert outcomes[2].status == "failed" and "killed a worker 2 times" in outcomes[2].message
+    assert outcomes[0].status == outcomes[1].status == "ok"
 
 
 @pytest.mark.campaign
