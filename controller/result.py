@@ -16,6 +16,13 @@ UNITS = {"t": "s", "yr1": "rad", "yr2": "rad", "dyr1": "rad/s", "dyr2": "rad/s",
          "mu": "1/s", "violated1": "1", "violated2": "1", "u1": "N.m", "u2": "N.m", "d1": "N.m", "d2": "N.m"}
 BUILT_IN = "built-in"  # law_path of a built-in law; a plug-in law's is "cfunc" (compiled) or "python" (slow)
 CONTROLLER_FMU = "fmu"  # law_path of a run whose controller is an FMU (controller.fmu)
+# How a record is encoded: at 1 kHz records the encoding costs as much as a sixth of the loop
+# (benchmarks/campaign_throughput.py, docs/performance.md). Dictionaries find nothing to share in
+# float signals; snappy costs about what it saves in hashing and writing, and keeps files as small
+# as before; statistics only for t (a reader can still skip row groups by time); each column in
+# one batch.
+PARQUET_OPTIONS = {"use_dictionary": False, "compression": "snappy", "write_statistics": ["t"],
+                   "write_batch_size": 1 << 16}
 
 
 class Result:
@@ -49,9 +56,7 @@ class Result:
 
     def to_parquet(self, path) -> None:
         import pyarrow.parquet as pq
-        # dictionary encoding finds nothing to share in float signals and cost most of a 1 kHz
-        # run's time (30 of 51 ms for 10 s at 1 ms records; benchmarks/campaign_throughput.py)
-        pq.write_table(self._table(), path, use_dictionary=False)
+        pq.write_table(self._table(), path, **PARQUET_OPTIONS)
 
     def parquet_bytes(self):
         """What ``to_parquet`` writes, as a ``pyarrow.Buffer`` in memory (campaign workers hash
@@ -59,14 +64,21 @@ class Result:
         import pyarrow as pa
         import pyarrow.parquet as pq
         sink = pa.BufferOutputStream()
-        pq.write_table(self._table(), sink, use_dictionary=False)
+        pq.write_table(self._table(), sink, **PARQUET_OPTIONS)
         return sink.getvalue()
 
     def _table(self):
         import pyarrow as pa
-        # straight from the columns: no pandas metadata to carry, and no conversion thread pool
-        table = pa.table({c: self.series[c].to_numpy() for c in self.series.columns})
-        meta = {b"crtube.units": json.dumps({c: UNITS.get(c, "1") for c in self.series.columns}).encode(),
+        df = self.series
+        if len(df.columns) and all(dtype == np.float64 for dtype in df.dtypes):
+            # a sampled run's record is one float block: its columns are views, no Series per
+            # column; and none holds a null (NaN is a value), which spares the writer its levels
+            block = df.to_numpy()
+            schema = pa.schema([pa.field(c, pa.float64(), nullable=False) for c in df.columns])
+            table = pa.table([block[:, i] for i in range(block.shape[1])], schema=schema)
+        else:
+            table = pa.table({c: df[c].to_numpy() for c in df.columns})
+        meta = {b"crtube.units": json.dumps({c: UNITS.get(c, "1") for c in df.columns}).encode(),
                 b"crtube.status": self.status.encode(), b"crtube.message": self.message.encode(),
                 b"crtube.scenario": json.dumps(self.scenario.to_dict()).encode(),
                 b"crtube.metrics": json.dumps(self._metrics).encode(), b"crtube.method": self.method.encode(),
