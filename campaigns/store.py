@@ -11,10 +11,13 @@ Every file is written to a temporary name and renamed, so a kill at any moment l
 old file or the new one. A run is finished once its journal entry is written, after its time
 series: from then on a kill -9 of any process cannot lose it (the kernel holds what write()
 returned). Against a power failure or an operating-system crash, the folder's file system is
-synced (syncfs) at least every SYNC_RUNS journaled runs, with every run journaled SYNC_SECONDS or
-more after the last sync, and when the campaign ends: such a crash can cost the runs journaled
-since the last sync, which then run again. It never passes off a damaged run as finished:
-resuming removes the temporary files a kill left, reads the journal, and checks each time series
+synced (syncfs) so that at most SYNC_RUNS journaled runs are ever unsynced, a run journaled
+SYNC_SECONDS or more after the last sync started starts one at once, and the campaign's end waits
+for the last: such a crash can cost the runs journaled since the last sync, which then run again.
+The syncs run in a thread of their own, so that the coordinator goes on handing out runs while
+the disk catches up (a sync of a busy file system can take tens of milliseconds); it waits for
+one only when SYNC_RUNS runs would otherwise be unsynced. It never passes off a damaged run as
+finished: resuming removes the temporary files a kill left, reads the journal, and checks each time series
 it skips against the size and SHA-256 its journal entry recorded.
 """
 
@@ -25,6 +28,7 @@ import ctypes
 import fcntl
 import json
 import os
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -40,8 +44,9 @@ from crtube.fmu.checksum import file_sha256, sha256
 
 # One sync of the whole file system per batch: one syncfs costs what two fsyncs do (a 3 MB
 # series and its entry, ~8 ms here), and a batch of four runs costs little more than one.
-SYNC_RUNS = 8        # the most runs journaled between two syncs: what a power failure can cost
-SYNC_SECONDS = 0.1   # [s] a run journaled this long after the last sync is synced at once
+SYNC_RUNS = 8        # the most runs journaled and not yet synced: what a power failure can cost
+SYNC_SECONDS = 0.1   # [s] a run journaled this long after the last sync started starts one at once
+WRITE_PIECE = 1 << 18  # [bytes] a time series is written and hashed this much at a time
 TIMING_COLUMNS = ("wall_time", "worker_pid")  # how long and where: excluded when results are compared
 _ARROW = {"float": pa.float64(), "int": pa.int64(), "bool": pa.bool_(), "str": pa.string()}
 # The columns every runs.parquet has, whatever the runs' outcomes: (kind, unit).
@@ -81,6 +86,56 @@ def _syncfs(folder: Path) -> None:
             raise OSError(err, os.strerror(err), str(folder))
     finally:
         os.close(fd)
+
+
+class _Syncer:
+    """Syncs a folder's file system in a thread of its own. Counts are of journaled runs: a sync
+    asked for at ``asked`` covers every run journaled until then, as syncfs starts after them."""
+
+    def __init__(self, folder: Path):
+        self.folder = folder
+        self.changed = threading.Condition()
+        self.asked = 0      # runs journaled when the latest sync was asked for
+        self.done = 0       # runs covered by the last sync that finished
+        self.error: OSError | None = None
+        self.thread: threading.Thread | None = None
+
+    def ask(self, journaled: int) -> None:
+        with self.changed:
+            self._raise()
+            self.asked = max(self.asked, journaled)
+            if self.thread is None:
+                self.thread = threading.Thread(target=self._run, name="crtube-syncfs", daemon=True)
+                self.thread.start()
+            self.changed.notify_all()
+
+    def wait(self, covered: int) -> None:
+        """Until a sync that covers the first ``covered`` runs has finished."""
+        with self.changed:
+            while self.done < covered and self.error is None:
+                self.changed.wait()
+            self._raise()
+
+    def _raise(self) -> None:
+        if self.error is not None:
+            raise self.error  # a failing disk stops the campaign, as a synchronous sync would
+
+    def _run(self) -> None:
+        while True:
+            with self.changed:
+                while self.asked <= self.done:
+                    self.changed.wait()
+                target = self.asked
+            try:
+                _syncfs(self.folder)
+            except OSError as exc:
+                with self.changed:
+                    self.error = exc
+                    self.changed.notify_all()
+                return
+            with self.changed:
+                self.done = target
+                self.changed.notify_all()
 
 
 def _json_default(x):
@@ -124,8 +179,13 @@ class Store:
         self.out = Path(out)
         self.journal = self.out / "journal"
         self.series = self.out / "timeseries"
-        self.unsynced = 0  # runs journaled since the last sync
-        self.synced_at = time.monotonic()
+        self.journaled = 0       # runs journaled through this Store
+        self.asked = 0           # runs journaled when a sync was last asked for
+        self.asked_at = time.monotonic()
+        self._syncer: _Syncer | None = None
+
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "_syncer": None}  # a worker's copy writes time series, never syncs
 
     # ---- the folder as a whole ------------------------------------------------------------
 
@@ -230,8 +290,12 @@ class Store:
         executor calls it in the coordinator for the bytes that come back."""
         d = self.series / f"run_id={run_id}"
         d.mkdir(exist_ok=True)
-        write_bytes(d / "part-0.parquet", data)  # synced with its journal entry
-        return SeriesFile(memoryview(data).nbytes, sha256(data))
+        view = memoryview(data).cast("B")
+        # in pieces: one write() of megabytes costs the kernel more than the same bytes in pieces
+        # (benchmarks/campaign_throughput.py writes each series both ways)
+        with replacing(d / "part-0.parquet") as tmp, open(tmp, "wb") as f:  # synced with its journal entry
+            f.writelines(view[at:at + WRITE_PIECE] for at in range(0, len(view), WRITE_PIECE))
+        return SeriesFile(len(view), sha256(data))
 
     def record(self, row: dict, series: SeriesFile | None) -> None:
         """Journal one finished run, whose time series (what ``write_series`` returned, or None
@@ -245,15 +309,20 @@ class Store:
         row = {**row, "series_bytes": None if series is None else series.size,
                "series_sha256": None if series is None else series.sha256}
         write_bytes(self.journal / f"{rid}.json", json.dumps(row, default=_json_default, allow_nan=True).encode())
-        self.unsynced += 1
-        if self.unsynced >= SYNC_RUNS or time.monotonic() - self.synced_at >= SYNC_SECONDS:
-            self.sync()
+        self.journaled += 1
+        syncer = self._syncer = self._syncer or _Syncer(self.out)
+        # asked for twice as often as SYNC_RUNS needs: the next sync is under way before it is waited for
+        if self.journaled - self.asked >= SYNC_RUNS // 2 or time.monotonic() - self.asked_at >= SYNC_SECONDS:
+            syncer.ask(self.journaled)
+            self.asked, self.asked_at = self.journaled, time.monotonic()
+        syncer.wait(self.journaled + 1 - SYNC_RUNS)  # before the run that would be one too many unsynced
 
     def sync(self) -> None:
         """Put every run journaled so far, and its time series, on disk."""
-        if self.unsynced:
-            _syncfs(self.out)
-        self.unsynced, self.synced_at = 0, time.monotonic()
+        if self._syncer is not None and self._syncer.done < self.journaled:
+            self._syncer.ask(self.journaled)
+            self._syncer.wait(self.journaled)
+        self.asked, self.asked_at = self.journaled, time.monotonic()
 
     def forget(self, run_ids) -> None:
         """Drop runs from the journal (to run them again: --retry-failed)."""

@@ -188,6 +188,39 @@ def test_a_journal_entry_names_the_series_written_before_it(tmp_path):
     assert (store.series / "run_id=0123" / "part-0.parquet").read_bytes() == data
 
 
+def test_a_slow_disk_never_leaves_more_than_sync_runs_unsynced(tmp_path, monkeypatch):
+    """The syncs run beside the journal: while one is under way more runs are journaled, but
+    never so many that more than SYNC_RUNS are off the disk."""
+    store = Store(tmp_path / "out")
+    store.create("", {"name": "slow disk"})
+    on_disk: list[int] = []  # runs journaled when each finished sync started: what it put on disk
+
+    def slow(folder):
+        journaled = len(list(store.journal.glob("*.json")))
+        time.sleep(0.03)
+        on_disk.append(journaled)
+
+    monkeypatch.setattr(store_module, "_syncfs", slow)
+    for i in range(40):
+        store.record({"run_id": f"{i:04d}", "status": "ok"}, None)
+        assert i + 1 - max(on_disk, default=0) <= store_module.SYNC_RUNS
+    store.sync()
+    assert on_disk[-1] == 40
+
+
+def test_a_failing_sync_stops_the_campaign_with_its_error(tmp_path, monkeypatch):
+    def failing(folder):
+        raise OSError(5, "Input/output error", str(folder))
+
+    monkeypatch.setattr(store_module, "_syncfs", failing)
+    store = Store(tmp_path / "out")
+    store.create("", {"name": "failing disk"})
+    with pytest.raises(OSError, match="Input/output error"):
+        for i in range(store_module.SYNC_RUNS + 1):
+            store.record({"run_id": f"{i:04d}", "status": "ok"}, None)
+        store.sync()
+
+
 # ---- provenance and extension ---------------------------------------------------------------
 
 @pytest.mark.campaign
