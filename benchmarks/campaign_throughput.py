@@ -1,24 +1,30 @@
-"""Campaign throughput on local workers, against the machine's own ceiling measured alongside.
+"""Campaign throughput on local workers, against the machine's own ceilings measured alongside.
 
     python benchmarks/campaign_throughput.py [--runs 16] [--duration 10] [--repeat 1]
     python benchmarks/campaign_throughput.py --law robust --h 1e-3 --runs 100   # a 1 kHz controller
 
 A fixed campaign (paper case 1, ``--law`` (default the proposed law) at ``--h``, ``--runs``
 replicates (sim.seed) of ``--duration`` seconds, 1 ms records) runs into a fresh folder on 1
-and on 2 workers. The baseline, measured in the same invocation just before because this
-machine's speed changes by the minute, is the same work without crtube's pool: two bare
-processes, each simulating its half of the runs and encoding every record as Parquet, and
-nothing else. Printed for each repetition:
+and on 2 workers. Two ceilings are measured in the same repetition, because this machine's
+speed changes by the minute:
+
+- bare: the same work without crtube's pool: two bare processes, each simulating its half of
+  the runs and encoding every record as Parquet, and nothing else;
+- loop only: runs/s if a worker did nothing but the compiled loop (1 / the median loop time,
+  times the workers), from the per-run costs below.
+
+Printed for each repetition:
 
 - runs/s of the campaign as a user sees it (worker start-up included), and in steady state
-  (from its first finished run to its last);
-- the ratio of the steady 2-worker rate to the bare baseline: what the pool, the store and
-  the coordinator cost (1.0 would be free);
-- the per-run costs, each the median over the runs, measured in this process: the loop, the
-  rest of ``simulate``, the Parquet encoding, writing the series and its SHA-256 (a worker's
-  part), the outcome's trip through a pipe (as it is now, and as it was with the record inside
-  it), and the coordinator's part: the journal entry and its share of the file system's sync
-  (one per batch of runs: the mean, not the median).
+  (from its first finished run to its last), beside the ceilings;
+- the per-run costs, each the median over the runs, measured in this process one run after
+  the other: the loop, the rest of ``simulate``, the Parquet encoding (and, alternating with
+  it on the same record, the encoding crtube used before: snappy, statistics on every column,
+  a pandas Series per column), writing the series and its SHA-256 (a worker's part; and,
+  alternating with it, as crtube wrote it before: in one write()), the
+  outcome's trip through a pipe, and the coordinator's part: the journal entry, and the waits
+  for a sync when the disk falls behind (the mean, not the median: they come now and then);
+- what a run costs outside the loop, as a multiple of the loop.
 """
 
 import argparse
@@ -33,9 +39,12 @@ import time
 import tomllib
 from pathlib import Path
 
+import pyarrow as pa
+import pyarrow.parquet as pq
 from crtube.campaigns import identity, parse, run
 from crtube.campaigns.store import Store, flatten
-from crtube.campaigns.task import Task, run_task
+from crtube.campaigns.task import RunOutcome, Task, run_task
+from crtube.fmu.checksum import sha256
 
 CAMPAIGN = """
 [base]
@@ -118,6 +127,29 @@ class Pipe:
         self.proc.join()
 
 
+def encode_before(result, metadata) -> bytes:
+    """The record as crtube encoded it before (snappy, statistics on every column, a Series per
+    column), for the comparison in the same process."""
+    table = pa.table({c: result.series[c].to_numpy() for c in result.series.columns})
+    buf = io.BytesIO()
+    pq.write_table(table.replace_schema_metadata(metadata), buf, use_dictionary=False)
+    return buf.getvalue()
+
+
+def write_before(path: Path, data) -> str:
+    """The series written as crtube wrote it before: in one write() (hashed as today)."""
+    with open(path, "wb") as f:
+        f.write(data)
+    return sha256(data)
+
+
+PIECES = ("loop", "rest of simulate", "Parquet encoding", "series write + SHA-256 (worker)",
+          "pipe: outcome with series size and hash", "journal entry (+ waiting for a sync)")
+WORKER = PIECES[:4]
+BEFORE = "Parquet encoding as before"
+BEFORE_WRITE = "series write + SHA-256 as before"
+
+
 def breakdown(runs: int, duration: float, law: str, h: float) -> dict[str, float]:
     """Median seconds per run of each piece of a campaign run, measured one after the other here."""
     from crtube.controller import engine
@@ -125,10 +157,7 @@ def breakdown(runs: int, duration: float, law: str, h: float) -> dict[str, float
     c = campaign(runs, duration, law, h)
     tasks = [Task(r.index, identity.run_id(r.scenario), r.scenario, True) for r in c.runs]
     run_task(tasks[0])
-    pieces: dict[str, list[float]] = {k: [] for k in (
-        "loop", "rest of simulate", "Parquet encoding", "series write + SHA-256 (worker)",
-        "pipe: outcome with series size and hash", "pipe: outcome with the record (before)",
-        "journal entry + its share of a syncfs")}
+    pieces: dict[str, list[float]] = {k: [] for k in (*PIECES, BEFORE, BEFORE_WRITE)}
     pipe = Pipe()
     with tempfile.TemporaryDirectory() as tmp:
         store = Store(Path(tmp))
@@ -137,28 +166,36 @@ def breakdown(runs: int, duration: float, law: str, h: float) -> dict[str, float
             t0 = time.perf_counter()
             result = simulate_prepared(engine.Prepared(t.scenario, identity.noise_seed(t.run_id)), "fast")
             t1 = time.perf_counter()
-            buf = io.BytesIO()
-            result.to_parquet(buf)
-            data = buf.getvalue()
+            data = result.parquet_bytes()
             t2 = time.perf_counter()
             series = store.write_series(t.run_id, data)
             t3 = time.perf_counter()
-            outcome = {"run_id": t.run_id, "status": str(result.status), "message": result.message,
-                       "metrics": result.metrics(), "pid": os.getpid(), "wall_time": t2 - t0}
-            pieces["pipe: outcome with series size and hash"].append(pipe.cost({**outcome, "series": series}))
-            pieces["pipe: outcome with the record (before)"].append(pipe.cost({**outcome, "timeseries": data}))
-            row = {"run_id": t.run_id, "status": outcome["status"], **outcome["metrics"]}
+            metadata = result._table().schema.metadata
+            t_before = time.perf_counter()
+            encode_before(result, metadata)
+            before = time.perf_counter() - t_before
+            t_before = time.perf_counter()
+            write_before(Path(tmp) / f"{t.run_id}.parquet", data)
+            before_write = time.perf_counter() - t_before
+            outcome = RunOutcome(t.run_id, t.index, result.status, result.message, result.metrics(), t2 - t0,
+                                 os.getpid(), identity.fmu_checksum(), identity.code_checksum(), None,
+                                 result.law_path, series)
+            pieces["pipe: outcome with series size and hash"].append(pipe.cost(outcome))
+            row = {"run_id": t.run_id, "status": str(outcome.status), **outcome.metrics}
             flatten("", identity.scenario_key(t.scenario), row)  # a journal entry carries the scenario
             t4 = time.perf_counter()
             store.record(row, series)
             t5 = time.perf_counter()
             loop = result.metrics()["wall_time"]
             for k, v in (("loop", loop), ("rest of simulate", t1 - t0 - loop), ("Parquet encoding", t2 - t1),
-                         ("series write + SHA-256 (worker)", t3 - t2), ("journal entry + its share of a syncfs", t5 - t4)):
+                         (BEFORE, before), ("series write + SHA-256 (worker)", t3 - t2),
+                         (BEFORE_WRITE, before_write),
+                         ("journal entry (+ waiting for a sync)", t5 - t4)):
                 pieces[k].append(v)
+        store.sync()
     pipe.close()
-    # a sync comes once per batch of runs: its cost per run is the mean
-    return {k: (statistics.fmean if "syncfs" in k else statistics.median)(v) for k, v in pieces.items()}
+    # a wait for a sync comes now and then: its cost per run is the mean
+    return {k: (statistics.fmean if "sync" in k else statistics.median)(v) for k, v in pieces.items()}
 
 
 def load() -> str:
@@ -180,22 +217,26 @@ def main():
         ceiling = bare(**kw)
         one = measure(1, **kw)
         two = measure(2, **kw)
-        print(f"bare, 2 processes   : {ceiling:7.2f} runs/s (the baseline: simulate and encode, no pool)")
+        pieces = breakdown(**kw)
+        loop_only = 1 / pieces["loop"]
+        print(f"loop only, 2 workers: {2 * loop_only:7.2f} runs/s (1 worker {loop_only:.2f}: a worker that did "
+              "nothing but the loop)")
+        print(f"bare, 2 processes   : {ceiling:7.2f} runs/s (simulate and encode, no pool)")
         for n, m in ((1, one), (2, two)):
             print(f"{n} worker{'s' if n > 1 else ' '}           : {m['rate']:7.2f} runs/s overall "
-                  f"({args.runs} runs in {m['wall']:.2f} s), {m['steady']:7.2f} runs/s steady")
+                  f"({args.runs} runs in {m['wall']:.2f} s), {m['steady']:7.2f} runs/s steady "
+                  f"({m['steady'] / (n * loop_only):.2f}x loop only)")
         print(f"2 workers / bare    : {two['steady'] / ceiling:.2f}x steady, {two['rate'] / ceiling:.2f}x overall; "
               f"2/1 workers {two['steady'] / one['steady']:.2f}x steady")
-    print(f"-- per run, median of {args.runs} (one process, one run after the other; {load()})")
-    pieces = breakdown(**kw)
-    for k, v in pieces.items():
-        print(f"{k:40s}: {v * 1e3:6.2f} ms")
-    worker = sum(pieces[k] for k in ("loop", "rest of simulate", "Parquet encoding",
-                                     "series write + SHA-256 (worker)"))
-    coordinator = pieces["pipe: outcome with series size and hash"] + pieces["journal entry + its share of a syncfs"]
-    print(f"{'a worker, per run':40s}: {worker * 1e3:6.2f} ms ({100 * (1 - pieces['loop'] / worker):.0f} % outside "
-          f"the loop): 2 workers at most {2 / worker:.1f} runs/s")
-    print(f"{'the coordinator, per run (mostly waiting)':40s}: {coordinator * 1e3:6.2f} ms, while the workers run on")
+        print(f"-- per run, median of {args.runs} (one process, one run after the other; {load()})")
+        for k in (*PIECES[:3], BEFORE, PIECES[3], BEFORE_WRITE, *PIECES[4:]):
+            print(f"{k:40s}: {pieces[k] * 1e3:6.2f} ms")
+        worker = sum(pieces[k] for k in WORKER)
+        outside = worker - pieces["loop"] + pieces["journal entry (+ waiting for a sync)"]
+        print(f"{'a worker, per run':40s}: {worker * 1e3:6.2f} ms: 2 workers at most {2 / worker:.1f} runs/s")
+        print(f"{'outside the loop (worker + journal)':40s}: {outside * 1e3:6.2f} ms = "
+              f"{outside / pieces['loop']:.2f}x the loop")
+
 
 if __name__ == "__main__":
     main()
