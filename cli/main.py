@@ -11,6 +11,7 @@ import sys
 
 import click
 
+from .analyze_command import analyze_cmd
 from .campaign_commands import campaign
 from .errors import BAD_INPUT, FAILED
 from .fmu_commands import fmu
@@ -55,6 +56,7 @@ cli.add_command(simulate_cmd)
 cli.add_command(campaign)
 cli.add_command(scenario)
 cli.add_command(optimal_cmd)
+cli.add_command(analyze_cmd)
 
 
 def main() -> None:

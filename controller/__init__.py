@@ -7,11 +7,13 @@
 - :mod:`scenario` — one run's validated inputs; :func:`paper_case`
 - :mod:`engine`, :mod:`simulate` — the sampled-data masters (compiled fast path, plain fmpy path)
 - :mod:`metrics`, :mod:`result` — what a run measured, and the Result object
+- :mod:`analyze` — the sampled loop linearised: spectral radius, dominant mode, delay margin
 """
 
+from .analyze import Analysis, analyze
 from .controller import Controller
 from .result import Result
 from .scenario import Scenario, paper_case
 from .simulate import simulate
 
-__all__ = ["Controller", "Result", "Scenario", "paper_case", "simulate"]
+__all__ = ["Analysis", "Controller", "Result", "Scenario", "analyze", "paper_case", "simulate"]

@@ -1,0 +1,415 @@
+"""``analyze(scenario) -> Analysis``: the small-signal stability of the sampled closed loop.
+
+The loop is linearised about the tube's centre once the tube and the gain have settled
+(t* = max(Tp, Tc), on the sample grid), with the reference frozen at its value there: the plant
+at rest at θ* = y_r(t*) + the tube's centre, under the torque that holds it against its
+stiffness, gravity and the disturbances of t* (noise excluded), and the law's memory at the
+matching fixed point (the observer's estimate that makes the law give that torque, the previous
+sample equal to this one, the actor-critic weights at 0). The state of the linear loop is the
+plant FMU's continuous states, the law's memory and the measurement delay line.
+
+Each piece is the code the loop runs, not a model of it:
+- the plant: the FMU's own derivatives, linearised by central differences, then stepped over h
+  as the loop steps it, RK4 with ``sim.substeps`` sub-steps under the held torque; at a rest
+  state the Jacobian of an RK4 step is exactly the RK4 polynomial of the linearised plant;
+- the law: ``Controller.step`` (``law.control``, the compiled step), differentiated by central
+  differences in the measurement and in its memory;
+- the delay: ``disturbances.delay_steps`` samples of the measured (θ, ω), a shift register.
+
+The gain μ is frozen (μ̇ = 0) at each of ``mu_points`` values between its value at t* and
+μ_max, and the worst spectral radius over them is the answer. docs/analysis.md has the method,
+the choice of the difference steps and the check against simulation.
+"""
+
+from __future__ import annotations
+
+import cmath
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from . import engine, law, plant, plugins
+from .controller import Controller
+from .layouts import Law, Memory, Param
+from .scenario import Scenario
+
+# Central differences: the truncation error falls as step^2 and the rounding error grows as
+# eps/step, so the step that balances them is about eps^(1/3) of the scale on which the function
+# bends. The check repeats everything at CHECK_FACTOR times the step.
+STEP = float(np.finfo(float).eps) ** (1.0 / 3.0)  # 6.1e-6
+CHECK_FACTOR = 4.0
+MU_POINTS = 17
+MAX_EXTRA_DELAY = 64
+REST_TOLERANCE = 1e-12   # Newton on the plant's rest state stops at a step this small (relative)
+REST_ITERATIONS = 30
+
+# The laws whose feedback scales with the prescribed-time gain mu (the rest have none to freeze)
+_MU_LAWS = (Law.proposed, Law.no_rl, Law.no_tube, Law.robust)
+
+
+@dataclass(frozen=True)
+class Analysis:
+    """What ``analyze`` found; ``summary()`` says it in a few lines."""
+    rho: float                # spectral radius of the sampled loop, worst over the frozen mu
+    mu: float                 # the frozen mu [1/s] where it is worst (nan: a law without mu)
+    eigenvalue: complex       # the dominant closed-loop eigenvalue (per sample)
+    frequency: float          # [Hz] of the dominant mode (1/(2h) for a negative real eigenvalue)
+    damping: float            # its damping ratio, from s = ln(eigenvalue)/h (< 0: growing)
+    delay_margin: int | None  # extra samples of delay that first make rho >= 1 (0: rho >= 1 already); None: > max
+    delay: int                # the scenario's measurement delay [samples]
+    h: float                  # control period [s]
+    t: float                  # the operating time t* [s]
+    theta: tuple[float, float]  # the operating point theta* [rad]
+    torque: tuple[float, float]  # the torque that holds it [N.m]
+    states: int               # size of the linear loop
+    rho_by_mu: tuple[tuple[float, float], ...]  # (mu, rho) over the frozen range
+    step_check: float         # |rho at CHECK_FACTOR x the difference steps - rho| / rho
+
+    @property
+    def stable(self) -> bool:
+        return self.rho < 1.0
+
+    def to_dict(self) -> dict:
+        """Plain values (JSON): the eigenvalue as [real, imaginary], a nan mu as None."""
+        d = dataclasses.asdict(self)
+        d["eigenvalue"] = [self.eigenvalue.real, self.eigenvalue.imag]
+        d["mu"] = None if math.isnan(self.mu) else self.mu
+        d["rho_by_mu"] = [list(p) for p in self.rho_by_mu]
+        return d
+
+    def summary(self) -> str:
+        mus = [m for m, _ in self.rho_by_mu]
+        mu_text = "" if math.isnan(self.mu) else \
+            f" (worst over mu in [{min(mus):.4g}, {max(mus):.4g}] 1/s, at mu = {self.mu:.4g} 1/s)"
+        if self.delay_margin is None:
+            margin = f"more than {MAX_EXTRA_DELAY} samples"
+        elif self.delay_margin == 0:
+            margin = "0 samples (unstable at the scenario's delay)"
+        else:
+            margin = f"{self.delay_margin} sample{'s' if self.delay_margin > 1 else ''} " \
+                     f"(rho >= 1 at disturbances.delay_steps = {self.delay + self.delay_margin})"
+        return "\n".join([
+            f"spectral radius: {self.rho:.4g}{mu_text}",
+            (f"dominant mode: {self.frequency:.4g} Hz, damping ratio {self.damping:.3g} "
+            f"(eigenvalue {self.eigenvalue.real:.4g}{self.eigenvalue.imag:+.4g}j per sample)"),
+            f"delay margin: {margin}",
+            (f"about theta = ({self.theta[0]:.4g}, {self.theta[1]:.4g}) rad held by u = ({self.torque[0]:.4g}, "
+            f"{self.torque[1]:.4g}) N.m at t = {self.t:.4g} s, h = {self.h:g} s, delay {self.delay} samples, "
+            f"{self.states} states; difference-step check {self.step_check:.1e}"),
+        ])
+
+
+class Blocks(NamedTuple):
+    """The linear loop's pieces: x' = phi x + gamma u, y = c x (plant over one period); u = ly y + lm m,
+    m' = my y + mm m (law, its active memory m)."""
+    phi: np.ndarray
+    gamma: np.ndarray
+    c: np.ndarray
+    ly: np.ndarray
+    lm: np.ndarray
+    my: np.ndarray
+    mm: np.ndarray
+
+
+def analyze(scenario: Scenario | dict, *, mu_points: int = MU_POINTS) -> Analysis:
+    """The spectral radius, dominant mode and delay margin of the scenario's sampled loop (module doc)."""
+    sc = scenario if isinstance(scenario, Scenario) else Scenario.from_dict(scenario)
+    _refuse(sc)
+    prep = engine.Prepared(sc)
+    point = _operating_point(prep)
+    rest = _PlantAtRest(prep, point)
+    mus = _mu_range(prep.cp, point.t, mu_points)
+    base = _linear_loop(prep, point, rest, mus, STEP)
+    check = _linear_loop(prep, point, rest, (base.mu,), STEP * CHECK_FACTOR)
+    lam = base.eigenvalue
+    s = cmath.log(lam) / prep.h if lam != 0 else complex(-math.inf, 0.0)
+    frequency = abs(s.imag) / (2.0 * math.pi)
+    damping = -s.real / abs(s) if abs(s) > 0 and math.isfinite(abs(s)) else 1.0
+    return Analysis(
+        rho=base.rho, mu=base.mu if base.has_mu else math.nan, eigenvalue=lam, frequency=frequency, damping=damping,
+        delay_margin=_delay_margin(base.blocks, prep.dist.delay, base.rho),
+        delay=prep.dist.delay, h=prep.h, t=point.t, theta=(float(point.theta[0]), float(point.theta[1])),
+        torque=(float(rest.u[0]), float(rest.u[1])), states=base.states,
+        rho_by_mu=tuple((float(m), float(r)) for m, r in zip(mus, base.rho_by_mu, strict=True)) if base.has_mu else (),
+        step_check=abs(check.rho - base.rho) / base.rho)
+
+
+def _refuse(sc: Scenario) -> None:
+    """What the analysis cannot linearise, refused naming the field."""
+    if sc.controller["fmu"]:
+        raise ValueError("controller.fmu: the analysis differentiates crtube's built-in laws, not a controller FMU")
+    if plugins.is_plugin(sc.controller["law"]):
+        raise ValueError(f"controller.law: {sc.controller['law']!r} is a plug-in law; the analysis differentiates "
+                         "crtube's built-in laws")
+    user = sc.plant_fmu()
+    if user is not None and user.n_states == 0:
+        raise ValueError(f"plant.fmu: {user.name} has no continuous states to linearise")
+
+
+class _Point(NamedTuple):
+    t: float
+    theta: np.ndarray     # theta* = y_r(t*) + the tube's centre
+    yr: np.ndarray        # the reference the law sees, frozen at y_r(t*)
+    d: np.ndarray         # the disturbances at t* (torques d1, d2, tip force), noise excluded
+
+
+def _operating_point(prep: engine.Prepared) -> _Point:
+    cp, h = prep.cp, prep.h
+    settled = max(cp[Param.Tp], cp[Param.Tc])
+    t = math.ceil(settled / h - 1e-9) * h
+    yr, _, _ = prep.ref(t)
+    centre = np.array([0.5 * sum(law.bounds(cp, i, t)[:2]) for i in range(2)])
+    d = np.zeros(engine.N_DISTURBANCES)
+    empty = np.zeros((0, 2))
+    engine.disturbance(t, prep.dist._replace(torque=empty, theta=empty, omega=empty), d)
+    return _Point(t, yr + centre, yr, d)
+
+
+class _PlantAtRest:
+    """The plant FMU (ModelExchange) at rest at theta*: its states, the torque that holds them, and
+    its derivatives and measured outputs as functions of (states, torque)."""
+
+    def __init__(self, prep: engine.Prepared, point: _Point):
+        sc = prep.scenario
+        if sc.sim["interface"] != "ModelExchange":
+            # a built-in plant's co-simulation step is RK4 with max_step = h/substeps: the same map
+            sc = sc.with_overrides(['sim.interface="ModelExchange"'])
+        user = sc.plant_fmu()
+        if user is None:
+            fmu = plant.start("ModelExchange", prep.plant, prep.x0, prep.h / prep.substeps)
+            xs = prep.x0.copy()
+        else:
+            if user.interface != "ModelExchange":
+                raise ValueError(f"plant.fmu: {user.name} has no ModelExchange interface, whose derivatives the "
+                                 "analysis linearises")
+            fmu, _, xs = plant.start_user(user, prep.x0)
+        lib = plant.library(user)
+        self.fns, self.comp = lib.functions, lib.handle(fmu)
+        self.wires = plant.wiring(user)
+        self.t, self.d = point.t, point.d
+        self.n = xs.size
+        self._inputs = np.zeros(engine.N_INPUTS)
+        self._u = np.zeros(2)
+        self._dx = np.zeros(self.n)
+        self._y = np.zeros(4)
+        self._x = np.zeros(self.n)
+        self.xs, self.u = self._rest(xs, point.theta)
+
+    def evaluate(self, xs: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(derivatives, measured theta1, theta2, omega1, omega2) of the plant at states xs under u."""
+        fns, comp, w = self.fns, self.comp, self.wires
+        self._u[:] = u
+        self._x[:] = xs
+        engine.fill_inputs(self._inputs, w.sel, w.fold, self._u, self.d)
+        st = fns.set_real(comp, w.vr_in.ctypes.data, w.vr_in.shape[0], self._inputs.ctypes.data)
+        st |= fns.set_time(comp, self.t)
+        st |= fns.set_states(comp, self._x.ctypes.data, self.n)
+        st |= fns.get_derivatives(comp, self._dx.ctypes.data, self.n)
+        st |= fns.get_real(comp, w.vr_x.ctypes.data, 4, self._y.ctypes.data)
+        if st != 0:
+            raise RuntimeError("crtube: analyze: the plant FMU refused a state near the operating point")
+        return self._dx.copy(), self._y.copy()
+
+    def jacobian(self, xs: np.ndarray, u: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+        """Central differences of (derivatives, outputs) in (states, torque): two matrices with
+        n + 2 columns. States and torques bend on a scale of 1 (rad, rad/s, N.m)."""
+        z = np.concatenate([xs, u])
+        n = self.n
+        jf = np.empty((n, n + 2))
+        jy = np.empty((4, n + 2))
+        for j in range(n + 2):
+            dz = step * max(1.0, abs(z[j]))
+            zp, zm = z.copy(), z.copy()
+            zp[j] += dz
+            zm[j] -= dz
+            fp, yp = self.evaluate(zp[:n], zp[n:])
+            fm, ym = self.evaluate(zm[:n], zm[n:])
+            jf[:, j] = (fp - fm) / (2.0 * dz)
+            jy[:, j] = (yp - ym) / (2.0 * dz)
+        return jf, jy
+
+    def _rest(self, xs: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Newton on (states, torque): derivatives 0 and measured theta = theta* (n + 2 equations).
+        The plant's equations are nearly linear about rest, so it converges in a few steps."""
+        u = np.zeros(2)
+        n = self.n
+        for _ in range(REST_ITERATIONS):
+            f, y = self.evaluate(xs, u)
+            jf, jy = self.jacobian(xs, u, STEP)
+            dz = np.linalg.solve(np.vstack([jf, jy[:2]]), np.concatenate([f, y[:2] - theta]))
+            xs, u = xs - dz[:n], u - dz[n:]
+            # the derivatives' rounding (1e-8 of a stiff rod's accelerations) bounds the residual, not the step
+            if np.max(np.abs(dz)) <= REST_TOLERANCE * max(1.0, float(np.max(np.abs(xs)))):
+                return xs, u
+        raise RuntimeError(f"crtube: analyze: the plant found no rest state at theta = ({theta[0]:.4g}, "
+                           f"{theta[1]:.4g}) rad (Newton did not converge)")
+
+    def one_period(self, h: float, substeps: int, step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(phi, gamma, c): the plant over one control period as the loop steps it, linearised at rest.
+
+        At rest every RK4 stage sits at the rest state, so one RK4 step of dt is exactly
+        x' = R(dt A) x + dt S(dt A) B u with R(Z) = I + Z + Z^2/2 + Z^3/6 + Z^4/24 and
+        S(Z) = I + Z/2 + Z^2/6 + Z^3/24; ``substeps`` of them under the held torque compose."""
+        jf, jy = self.jacobian(self.xs, self.u, step)
+        n = self.n
+        a, b, c = jf[:, :n], jf[:, n:], jy[:, :n]
+        dt = h / substeps
+        z = dt * a
+        eye = np.eye(n)
+        z2 = z @ z
+        z3 = z2 @ z
+        r = eye + z + z2 / 2.0 + z3 / 6.0 + z3 @ z / 24.0
+        g = dt * (eye + z / 2.0 + z2 / 6.0 + z3 / 24.0) @ b
+        # x after m sub-steps: r^m x + (r^(m-1) + ... + 1) g u, by doubling
+        phi, gamma = np.eye(n), np.zeros_like(g)
+        power, total, m = r, g, substeps
+        while m:
+            if m & 1:
+                phi, gamma = power @ phi, power @ gamma + total
+            total = power @ total + total
+            power = power @ power
+            m >>= 1
+        return phi, gamma, c
+
+
+def _mu_range(cp: np.ndarray, t: float, points: int) -> np.ndarray:
+    """The frozen gains: from mu at t* (delta after Tp) to mu_max, geometrically spaced."""
+    code = int(cp[Param.law])
+    if code not in _MU_LAWS:
+        return np.array([math.nan])
+    mu_t, _ = law.gain(cp, t)
+    lo, hi = sorted((float(mu_t), float(cp[Param.mu_max])))
+    return np.array([lo]) if hi <= lo else np.geomspace(lo, hi, max(points, 2))
+
+
+class _LoopAt(NamedTuple):
+    rho: float
+    mu: float
+    has_mu: bool
+    eigenvalue: complex
+    states: int
+    blocks: tuple[Blocks, ...]    # at each frozen mu
+    rho_by_mu: tuple[float, ...]
+
+
+def _linear_loop(prep: engine.Prepared, point: _Point, rest: _PlantAtRest, mus, step: float) -> _LoopAt:
+    """The linear loop at each frozen mu, at the scenario's delay; the worst of them."""
+    phi, gamma, c = rest.one_period(prep.h, prep.substeps, step)
+    ctl = Controller(prep.scenario)
+    best: _LoopAt | None = None
+    rhos, all_blocks = [], []
+    for mu in mus:
+        blocks = Blocks(phi, gamma, c, *_law_jacobian(ctl, prep, point, rest, float(mu), step))
+        all_blocks.append(blocks)
+        eig = np.linalg.eigvals(closed_loop(blocks, prep.dist.delay))
+        k = int(np.argmax(np.abs(eig)))
+        rho = float(abs(eig[k]))
+        rhos.append(rho)
+        if best is None or rho > best.rho:
+            lam = complex(eig[k])
+            best = _LoopAt(rho, float(mu), not math.isnan(mu), complex(lam.real, abs(lam.imag)), len(eig), (), ())
+    assert best is not None
+    return best._replace(blocks=tuple(all_blocks), rho_by_mu=tuple(rhos))
+
+
+def _law_jacobian(ctl: Controller, prep: engine.Prepared, point: _Point, rest: _PlantAtRest, mu: float,
+                  step: float):
+    """(ly, lm, my, mm): central differences of the law's step (torque, next memory) in the measurement
+    (theta, omega) and in its memory, at the fixed point, with mu frozen at ``mu``.
+
+    The memory's ``primed`` flag is not a state (held at 1). A memory entry that neither the
+    torque nor any other entry depends on (a field another law uses) is dropped: it cannot act on
+    the loop, and kept it would show as a spurious eigenvalue 1."""
+    cp = prep.cp.copy()
+    if not math.isnan(mu):
+        if int(cp[Param.law]) == Law.const_mu:
+            cp[Param.mu_const] = mu
+        else:
+            cp[Param.delta] = mu  # t* >= Tp: law.gain returns delta, with d mu/dt = 0
+    ctl.cp = cp
+    mem0 = _fixed_memory(ctl, prep, point, rest)
+    y0 = np.array([point.theta[0], point.theta[1], 0.0, 0.0])
+    zero = np.zeros(2)
+    width = min(law.bounds(cp, i, point.t)[4] for i in range(2))
+    states = [j for j in range(mem0.size) if j != Memory.primed]
+
+    def step_law(y, mem):
+        ctl.memory = mem
+        u = ctl.step(point.t, y[:2], y[2:], point.yr, zero, zero, prep.h, learn=True)
+        return np.array(u), ctl.memory.copy()
+
+    def column(vary, x0, j, scale):
+        dx = step * max(scale, abs(x0[j]))
+        xp, xm = x0.copy(), x0.copy()
+        xp[j] += dx
+        xm[j] -= dx
+        up, mp = vary(xp)
+        um, mm_ = vary(xm)
+        return (up - um) / (2.0 * dx), (mp - mm_)[states] / (2.0 * dx)
+
+    m = len(states)
+    ly, my = np.empty((2, 4)), np.empty((m, 4))
+    for j in range(4):
+        # theta bends on the scale of the tube's width (z = ln(eps/(1 - eps))), the rest on 1
+        ly[:, j], my[:, j] = column(lambda y: step_law(y, mem0.copy()), y0, j, width if j < 2 else 1.0)
+    lm, mm = np.empty((2, m)), np.empty((m, m))
+    full = mem0.copy()
+    for k, j in enumerate(states):
+        lm[:, k], mm[:, k] = column(lambda mem: step_law(y0, mem), full, j, 1.0)
+    off = mm - np.diag(np.diag(mm))
+    active = [k for k in range(m) if np.any(lm[:, k] != 0.0) or np.any(off[:, k] != 0.0)]
+    return ly, lm[:, active], my[active], mm[np.ix_(active, active)]
+
+
+def _fixed_memory(ctl: Controller, prep: engine.Prepared, point: _Point, rest: _PlantAtRest) -> np.ndarray:
+    """The law's memory at the operating point: primed on the same sample, the held torque as the
+    previous one, weights 0 (their fixed point at s = 0), and the observer's estimate that makes
+    the nominal model's acceleration under the held torque vanish (the plant is at rest)."""
+    mem = np.zeros(ctl.memory.size)
+    th = point.theta
+    a1, a2 = law.predicted_acceleration(prep.mp, th[0], th[1], 0.0, 0.0, rest.u[0], rest.u[1])
+    mem[Memory.obs1], mem[Memory.obs2] = -a1, -a2
+    mem[Memory.theta_prev1], mem[Memory.theta_prev2] = th
+    mem[Memory.u_prev1], mem[Memory.u_prev2] = rest.u
+    mem[Memory.primed] = 1.0
+    return mem
+
+
+def closed_loop(b: Blocks, delay: int) -> np.ndarray:
+    """The linear loop's one-period matrix with ``delay`` samples of measurement delay: state
+    (plant, memory, the measurements of the last ``delay`` samples, newest first)."""
+    n, m = b.phi.shape[0], b.mm.shape[0]
+    size = n + m + 4 * delay
+    a = np.zeros((size, size))
+    x, mem, line = slice(0, n), slice(n, n + m), n + m
+    if delay == 0:
+        a[x, x] = b.phi + b.gamma @ b.ly @ b.c
+        a[mem, x] = b.my @ b.c
+    else:
+        last = slice(line + 4 * (delay - 1), line + 4 * delay)  # y_(k - delay), what the law measures
+        a[x, x] = b.phi
+        a[x, last] = b.gamma @ b.ly
+        a[mem, last] = b.my
+        a[line:line + 4, x] = b.c
+        for j in range(1, delay):
+            a[line + 4 * j:line + 4 * (j + 1), line + 4 * (j - 1):line + 4 * j] = np.eye(4)
+    a[x, mem] = b.gamma @ b.lm
+    a[mem, mem] = b.mm
+    return a
+
+
+def spectral_radius(b: Blocks, delay: int) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(closed_loop(b, delay)))))
+
+
+def _delay_margin(blocks: tuple[Blocks, ...], delay: int, rho: float) -> int | None:
+    """The fewest extra samples of delay that make rho >= 1 at some frozen mu."""
+    if rho >= 1.0:
+        return 0
+    for extra in range(1, MAX_EXTRA_DELAY + 1):
+        if any(spectral_radius(b, delay + extra) >= 1.0 for b in blocks):
+            return extra
+    return None

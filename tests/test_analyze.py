@@ -1,0 +1,181 @@
+"""The small-signal analysis of the sampled loop: its regression figures, its linear algebra
+against a closed form, its plant step against RK4 of the FMU, and its verdict against simulation."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from crtube.cli.main import cli
+from crtube.controller import analyze, engine, paper_case, simulate
+from crtube.controller.analyze import Blocks, closed_loop
+
+ROBUST = 'controller.law="robust"'
+
+
+def robust(h: float, delay: int = 0, case: int = 1, *more: str):
+    return paper_case(case).with_overrides([ROBUST, f"sim.h={h}", f"disturbances.delay_steps={delay}", *more])
+
+
+def test_robust_law_on_the_paper_plant_holds_without_delay_and_not_with_one_sample():
+    fast, slow = analyze(robust(1e-4)), analyze(robust(1e-3))
+    assert fast.rho < 1 and slow.rho < 1
+    # the set-valued sliding step is deadbeat in s, so z decays as dz/dt = -mu z: exp(-mu h) per sample
+    assert fast.rho == pytest.approx(math.exp(-1000 * 1e-4), abs=1e-3)
+    assert slow.rho == pytest.approx(0.354, abs=2e-3)
+    delayed_fast, delayed_slow = analyze(robust(1e-4, 1)), analyze(robust(1e-3, 1))
+    assert delayed_slow.rho > 1
+    assert delayed_fast.rho == pytest.approx(1.153, abs=2e-3) and delayed_slow.rho == pytest.approx(1.778, abs=2e-3)
+    assert (fast.delay_margin, slow.delay_margin, delayed_slow.delay_margin) == (1, 1, 0)
+    # the growing mode of the delayed loop oscillates: a complex pair, negative damping
+    assert delayed_slow.damping < 0 and 0 < delayed_slow.frequency < 500
+    for a in (fast, slow, delayed_fast, delayed_slow):
+        assert a.step_check < 1e-5  # the difference steps at 4x give the same radius
+
+
+def test_the_delay_line_gives_the_closed_forms_characteristic_roots():
+    # one plant state x' = a x + b u measured as y = (x, 0, 0, 0), u = k y(k - d): z^(d+1) - a z^d - b k = 0
+    a, b, k = 0.9, 0.5, -0.7
+    c = np.zeros((4, 1))
+    c[0, 0] = 1.0
+    ly = np.zeros((2, 4))
+    ly[0, 0] = k
+    blocks = Blocks(np.array([[a]]), np.array([[b, 0.0]]), c, ly, np.zeros((2, 0)), np.zeros((0, 4)),
+                    np.zeros((0, 0)))
+    for d in range(4):
+        eig = np.linalg.eigvals(closed_loop(blocks, d))
+        roots = np.roots([1.0, -a, *([0.0] * (d - 1)), -b * k] if d else [1.0, -(a + b * k)])
+        assert np.sort_complex(eig[np.abs(eig) > 1e-12]) == pytest.approx(np.sort_complex(roots), abs=1e-12)
+
+
+def test_the_plants_period_map_is_rk4_of_the_fmu_about_rest():
+    from crtube.controller.analyze import STEP, _operating_point, _PlantAtRest
+    sc = robust(1e-3, 0, 1, "sim.substeps=3")
+    prep = engine.Prepared(sc)
+    rest = _PlantAtRest(prep, _operating_point(prep))
+    f, y = rest.evaluate(rest.xs, rest.u)
+    assert np.max(np.abs(f)) < 1e-9 and y[:2] == pytest.approx(_operating_point(prep).theta, abs=1e-12)
+    phi, gamma, _ = rest.one_period(prep.h, 3, STEP)
+
+    def period(x, u):  # three classical RK4 steps of the FMU's derivatives under the held torque
+        dt = prep.h / 3
+        for _ in range(3):
+            k1 = rest.evaluate(x, u)[0]
+            k2 = rest.evaluate(x + dt / 2 * k1, u)[0]
+            k3 = rest.evaluate(x + dt / 2 * k2, u)[0]
+            k4 = rest.evaluate(x + dt * k3, u)[0]
+            x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return x
+
+    z0 = np.concatenate([rest.xs, rest.u])
+    cols = []
+    for j in range(z0.size):
+        dz = 1e-6 * max(1.0, abs(z0[j]))
+        zp, zm = z0.copy(), z0.copy()
+        zp[j] += dz
+        zm[j] -= dz
+        cols.append((period(zp[:4], zp[4:]) - period(zm[:4], zm[4:])) / (2 * dz))
+    direct = np.array(cols).T
+    assert phi == pytest.approx(direct[:, :4], rel=1e-6, abs=1e-9)
+    assert gamma == pytest.approx(direct[:, 4:], rel=1e-6, abs=1e-9)
+
+
+def test_the_dominant_mode_is_the_decay_the_loop_shows():
+    # case 2 holds y_r still on [2, 4) s: after the slope change at 2 s the error returns to the
+    # tube's centre at the loop's slowest rate, per sample the dominant eigenvalue
+    sc = robust(1e-4, 0, 2, "sim.record_every=1e-4")
+    a = analyze(sc)
+    series = simulate(sc, duration=2.01).series
+    e = series.loc[series.t > 2.0 - 1e-9, "e1"].to_numpy()
+    dev = np.abs(e[10:60] - e[-1])
+    ratio = np.exp(np.polyfit(np.arange(dev.size), np.log(dev), 1)[0])
+    assert a.frequency == 0.0 and ratio == pytest.approx(a.rho, abs=2e-3)
+
+
+def test_a_law_without_mu_and_one_with_a_range():
+    pd = analyze(paper_case(1).with_overrides(['controller.law="computed_torque_pd"', "sim.h=1e-3"]))
+    assert math.isnan(pd.mu) and pd.rho_by_mu == ()
+    paper = analyze(paper_case(1).with_overrides(["sim.h=1e-4"]))
+    mus = [m for m, _ in paper.rho_by_mu]
+    assert mus[0] == pytest.approx(1.0) and mus[-1] == pytest.approx(1000.0)  # delta (after Tp) to mu_max
+    assert paper.rho == max(r for _, r in paper.rho_by_mu)
+
+
+def test_the_rod_plant_is_analysed_through_its_fmu():
+    a = analyze(paper_case(2).with_overrides([ROBUST, 'plant.model="rod"', "plant.segments=2", "sim.h=1e-4"]))
+    assert a.states > 32 and a.rho > 1  # the robust law's deadbeat step against the rod's flexible modes
+
+
+def test_cli_prints_the_analysis_and_refuses_bad_input():
+    runner = CliRunner()
+    out = runner.invoke(cli, ["analyze", "--case", "paper1", "--controller", "robust", "--set", "sim.h=1e-3"])
+    assert out.exit_code == 0, out.output
+    assert out.output.startswith("spectral radius: 0.35") and "delay margin: 1 sample" in out.output
+    js = runner.invoke(cli, ["analyze", "--case", "paper1", "--controller", "robust", "--set", "sim.h=1e-3",
+                             "--set", "disturbances.delay_steps=1", "--json"])
+    d = json.loads(js.output)
+    assert d["rho"] == pytest.approx(1.778, abs=2e-3) and d["delay_margin"] == 0
+    bad = runner.invoke(cli, ["analyze", "--case", "paper1", "--set", "sim.h=-1"])
+    assert bad.exit_code == 2 and bad.output.startswith("crtube: error: sim.h")
+    neither = runner.invoke(cli, ["analyze"])
+    assert neither.exit_code == 2
+
+
+# Cells of h, delay, law, Tp, mismatch and plant: the analysis's verdict against a short run's.
+R = ROBUST
+CELLS = [
+    (1, [R, "sim.h=1e-4"]), (1, [R, "sim.h=1e-3"]), (1, [R, "sim.h=1.5e-3"]),
+    (1, [R, "sim.h=1e-4", "disturbances.delay_steps=1"]), (1, [R, "sim.h=1e-3", "disturbances.delay_steps=1"]),
+    (1, [R, "sim.h=1e-4", "disturbances.delay_steps=2"]), (1, [R, "sim.h=1e-3", "disturbances.delay_steps=2"]),
+    (3, [R, "sim.h=1e-3", "disturbances.delay_steps=1"]),
+    (1, [R, "sim.h=1e-3", "controller.mu_max=100", "controller.delta=100"]),
+    (1, [R, "sim.h=1e-3", "controller.mu_max=100", "controller.delta=100", "disturbances.delay_steps=1"]),
+    (1, [R, "sim.h=1e-3", "controller.mu_max=30", "controller.delta=30", "controller.L_obs=100",
+         "disturbances.delay_steps=1"]),
+    (1, [R, "sim.h=1e-3", "controller.L_obs=200", "disturbances.delay_steps=1"]),
+    (1, [R, "sim.h=1e-3", "mismatch.m=1.5"]), (1, [R, "sim.h=1e-3", "mismatch.E=0.7", "disturbances.delay_steps=1"]),
+    (1, [R, "sim.h=1e-4", "mismatch.m=1.3", "disturbances.delay_steps=1"]),
+    (1, [R, "sim.h=1e-4", "mismatch.m=2", "disturbances.delay_steps=1"]),
+    (1, ["sim.h=1e-4"]), (1, ["sim.h=5e-4"]), (1, ["sim.h=1e-4", "disturbances.delay_steps=1"]),
+    (1, ["sim.h=1e-4", "controller.Tp=0.5"]), (1, ["sim.h=1e-4", "controller.Tp=0.5", "disturbances.delay_steps=4"]),
+    (1, ["sim.h=1e-4", "controller.Tp=0.5", "disturbances.delay_steps=6"]),
+    (1, ['controller.law="no_rl"', "sim.h=1e-4", "disturbances.delay_steps=1"]),
+    (1, ['controller.law="const_mu"', "sim.h=1e-4"]),
+    (1, ['controller.law="computed_torque_pd"', "sim.h=1e-3"]),
+    (1, ['controller.law="computed_torque_pd"', "sim.h=1e-3", "disturbances.delay_steps=1"]),
+    (1, ['controller.law="computed_torque_pd"', "sim.h=1e-2"]),
+    (1, ['controller.law="pt_smc"', "sim.h=1e-3"]),
+    (2, [R, 'plant.model="rod"', "plant.segments=2", "sim.h=1e-4"]),
+]
+WINDOW = 0.1          # [s] at the end of the run
+OSCILLATING = 0.01    # [N.m]: largest |u_(k+1) - 2 u_k + u_(k-1)| in WINDOW above which the loop is not at rest
+
+
+def simulated_verdict(sc, t_star: float) -> tuple[bool, str]:
+    """(held, what the run showed): held = completed, and the torque at rest to second differences
+    below OSCILLATING in the last WINDOW (an unstable loop the nonlinearity bounds limit-cycles)."""
+    r = simulate(sc, duration=t_star + 0.4)
+    if not r.status.completed:
+        return False, str(r.status)
+    s = r.series
+    u = s.loc[s.t >= s.t.iloc[-1] - WINDOW, ["u1", "u2"]].to_numpy()
+    wiggle = float(np.max(np.abs(np.diff(u, 2, axis=0))))
+    return wiggle < OSCILLATING, f"{r.status}, max |Δ²u| {wiggle:.2g} N·m"
+
+
+@pytest.mark.slow
+def test_the_spectral_radius_predicts_what_a_run_does():
+    print("\n| case | settings | ρ | delay margin | run |\n|---|---|---|---|---|")
+    wrong = []
+    for case, sets in CELLS:
+        h = next(float(x.split("=")[1]) for x in sets if x.startswith("sim.h="))
+        sc = paper_case(case).with_overrides([*sets, f"sim.record_every={h}"])
+        a = analyze(sc)
+        held, shown = simulated_verdict(sc, a.t)
+        print(f"| {case} | {', '.join(sets)} | {a.rho:.4g} | {a.delay_margin} | {shown} |")
+        if held != (a.rho < 1):
+            wrong.append((case, sets, a.rho, shown))
+    assert len(CELLS) >= 20 and not wrong
