@@ -82,8 +82,12 @@ class Analysis:
 
     def summary(self) -> str:
         mus = [m for m, _ in self.rho_by_mu]
-        mu_text = "" if math.isnan(self.mu) else \
-            f" (worst over mu in [{min(mus):.4g}, {max(mus):.4g}] 1/s, at mu = {self.mu:.4g} 1/s)"
+        if math.isnan(self.mu):
+            mu_text = ""
+        elif len(mus) == 1:
+            mu_text = f" (mu frozen at {self.mu:.4g} 1/s)"
+        else:
+            mu_text = f" (worst over mu in [{min(mus):.4g}, {max(mus):.4g}] 1/s, at mu = {self.mu:.4g} 1/s)"
         if self.delay_margin is None:
             margin = f"more than {MAX_EXTRA_DELAY} samples"
         elif self.delay_margin == 0:
@@ -91,8 +95,9 @@ class Analysis:
         else:
             margin = f"{self.delay_margin} sample{'s' if self.delay_margin > 1 else ''} " \
                      f"(rho >= 1 at disturbances.delay_steps = {self.delay + self.delay_margin})"
+        digits = 4 if abs(self.rho - 1.0) > 1e-3 else 7  # near 1, enough to tell which side
         return "\n".join([
-            f"spectral radius: {self.rho:.4g}{mu_text}",
+            f"spectral radius: {self.rho:.{digits}g}{mu_text}",
             (f"dominant mode: {self.frequency:.4g} Hz, damping ratio {self.damping:.3g} "
             f"(eigenvalue {self.eigenvalue.real:.4g}{self.eigenvalue.imag:+.4g}j per sample)"),
             f"delay margin: {margin}",
@@ -114,16 +119,18 @@ class Blocks(NamedTuple):
     mm: np.ndarray
 
 
-def analyze(scenario: Scenario | dict, *, mu_points: int = MU_POINTS) -> Analysis:
-    """The spectral radius, dominant mode and delay margin of the scenario's sampled loop (module doc)."""
+def analyze(scenario: Scenario | dict, *, mu_points: int = MU_POINTS, step: float = STEP) -> Analysis:
+    """The spectral radius, dominant mode and delay margin of the scenario's sampled loop (module
+    doc). ``step``: the central differences' relative step (``step_check`` repeats them at
+    CHECK_FACTOR times it)."""
     sc = scenario if isinstance(scenario, Scenario) else Scenario.from_dict(scenario)
     _refuse(sc)
     prep = engine.Prepared(sc)
     point = _operating_point(prep)
     rest = _PlantAtRest(prep, point)
     mus = _mu_range(prep.cp, point.t, mu_points)
-    base = _linear_loop(prep, point, rest, mus, STEP)
-    check = _linear_loop(prep, point, rest, (base.mu,), STEP * CHECK_FACTOR)
+    base = _linear_loop(prep, point, rest, mus, step)
+    check = _linear_loop(prep, point, rest, (base.mu,), step * CHECK_FACTOR)
     lam = base.eigenvalue
     s = cmath.log(lam) / prep.h if lam != 0 else complex(-math.inf, 0.0)
     frequency = abs(s.imag) / (2.0 * math.pi)

@@ -128,6 +128,7 @@ def test_cli_prints_the_analysis_and_refuses_bad_input():
 R = ROBUST
 CELLS = [
     (1, [R, "sim.h=1e-4"]), (1, [R, "sim.h=1e-3"]), (1, [R, "sim.h=1.5e-3"]),
+    (1, [R, "sim.h=2.5e-3"]),  # the actor-critic's forward-Euler step, 1 - Gamma mu h = -1.5 per sample
     (1, [R, "sim.h=1e-4", "disturbances.delay_steps=1"]), (1, [R, "sim.h=1e-3", "disturbances.delay_steps=1"]),
     (1, [R, "sim.h=1e-4", "disturbances.delay_steps=2"]), (1, [R, "sim.h=1e-3", "disturbances.delay_steps=2"]),
     (3, [R, "sim.h=1e-3", "disturbances.delay_steps=1"]),
@@ -150,14 +151,15 @@ CELLS = [
     (1, ['controller.law="pt_smc"', "sim.h=1e-3"]),
     (2, [R, 'plant.model="rod"', "plant.segments=2", "sim.h=1e-4"]),
 ]
+DURATION = 1.0        # [s]: at least 0.5 s after t* (at most 0.5 s) for an unstable mode to show
 WINDOW = 0.1          # [s] at the end of the run
 OSCILLATING = 0.01    # [N.m]: largest |u_(k+1) - 2 u_k + u_(k-1)| in WINDOW above which the loop is not at rest
 
 
-def simulated_verdict(sc, t_star: float) -> tuple[bool, str]:
+def simulated_verdict(sc) -> tuple[bool, str]:
     """(held, what the run showed): held = completed, and the torque at rest to second differences
     below OSCILLATING in the last WINDOW (an unstable loop the nonlinearity bounds limit-cycles)."""
-    r = simulate(sc, duration=t_star + 0.4)
+    r = simulate(sc, duration=DURATION)
     if not r.status.completed:
         return False, str(r.status)
     s = r.series
@@ -174,7 +176,7 @@ def test_the_spectral_radius_predicts_what_a_run_does():
         h = next(float(x.split("=")[1]) for x in sets if x.startswith("sim.h="))
         sc = paper_case(case).with_overrides([*sets, f"sim.record_every={h}"])
         a = analyze(sc)
-        held, shown = simulated_verdict(sc, a.t)
+        held, shown = simulated_verdict(sc)
         print(f"| {case} | {', '.join(sets)} | {a.rho:.4g} | {a.delay_margin} | {shown} |")
         if held != (a.rho < 1):
             wrong.append((case, sets, a.rho, shown))
