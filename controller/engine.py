@@ -70,7 +70,7 @@ class Prepared:
     def judge(self) -> Judge:
         """A fresh metrics accumulator with what it judges against."""
         t_end = self.n_steps * self.h
-        return Judge(metrics.new_accumulator(t_end), metrics.settle_band(self.cp), self.e0,
+        return Judge(metrics.new_accumulator(t_end, self.h), metrics.settle_band(self.cp), self.e0,
                      metrics.steady_window_start(t_end))
 
     def memory(self) -> np.ndarray:

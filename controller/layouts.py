@@ -139,6 +139,10 @@ class JointSlot(IntEnum):
     min_margin = 8
     steady_max_abs_e = 9
     final_abs_e = 10
+    torque_tv = 11
+    torque_step_max = 12
+    torque_hf_sq = 13       # sum of squared residuals from the centred moving mean
+    torque_window_sum = 14  # sum of the torques in the moving-mean window
 
 
 JOINT_SLOTS = len(JointSlot)
@@ -154,8 +158,12 @@ class GlobalSlot(IntEnum):
     prev_u2 = 2 * JOINT_SLOTS + 5
     have_prev = 2 * JOINT_SLOTS + 6
     t_end = 2 * JOINT_SLOTS + 7
+    hf_half = 2 * JOINT_SLOTS + 8     # H: the moving mean's window is 2H + 1 control samples
+    hf_pushed = 2 * JOINT_SLOTS + 9   # applied torques pushed into the window so far
+    hf_count = 2 * JOINT_SLOTS + 10   # residuals summed (samples with a whole window about them)
 
 
+# The fixed slots; the moving-mean window of each joint's torque (2H + 1 values) follows them.
 ACCUMULATOR_SIZE = 2 * JOINT_SLOTS + len(GlobalSlot)
 
 

@@ -15,6 +15,7 @@ from .jit import hot_inline
 from .layouts import ACCUMULATOR_SIZE, JOINT_SLOTS, GlobalSlot, JointSlot, Monitor, Param
 
 STEADY_WINDOW = 1.0  # [s]: steady state is the last second (the second half of runs under 2 s)
+HF_WINDOW = 5e-3     # [s]: torque_hf_rms is the rms of u about its centred moving mean over this window
 
 # Every metric a run reports: its kind (float, int or bool: the column type of runs.parquet) and unit.
 _PER_JOINT = {
@@ -23,10 +24,12 @@ _PER_JOINT = {
     "violation_depth": ("float", "rad"), "min_margin": ("float", "rad"), "iae": ("float", "rad.s"),
     "ise": ("float", "rad2.s"), "itae": ("float", "rad.s2"), "steady_max_abs_e": ("float", "rad"),
 }
+_TORQUE_QUALITY = {"torque_tv": ("float", "N.m"), "torque_hf_rms": ("float", "N.m"), "torque_step_max": ("float", "N.m")}
 METRICS: dict[str, tuple[str, str]] = {
     **{f"{name}_{i}": spec for name, spec in _PER_JOINT.items() for i in (1, 2)},
     "tube_violations": ("int", "1"), "int_u2": ("float", "N2.m2.s"), "int_abs_u": ("float", "N.m.s"),
     "max_abs_u": ("float", "N.m"), "tv_u": ("float", "N.m"),
+    **{f"{name}_{i}": spec for name, spec in _TORQUE_QUALITY.items() for i in (1, 2)},
 }
 
 
@@ -39,8 +42,16 @@ def steady_window_start(t_end: float) -> float:
     return t_end - STEADY_WINDOW if t_end >= 2 * STEADY_WINDOW else t_end / 2
 
 
-def new_accumulator(t_end: float) -> np.ndarray:
-    acc = np.zeros(ACCUMULATOR_SIZE)
+def hf_half_window(h: float) -> int:
+    """H of the torque's moving mean: 2H + 1 samples span HF_WINDOW (5 ms at h = 1 ms, 5.1 ms at
+    0.1 ms), at least 3 samples."""
+    return max(1, math.floor(HF_WINDOW / (2.0 * h) + 1e-9))
+
+
+def new_accumulator(t_end: float, h: float) -> np.ndarray:
+    half = hf_half_window(h)
+    acc = np.zeros(ACCUMULATOR_SIZE + 2 * (2 * half + 1))
+    acc[GlobalSlot.hf_half] = half
     for i in range(2):
         o = i * JOINT_SLOTS
         acc[o + JointSlot.last_out_abs] = -1.0
@@ -88,7 +99,40 @@ def accumulate(acc, cp, t, h, x, yr, u, mon, band, e0, t_ss):
         acc[GlobalSlot.max_abs_u] = max(acc[GlobalSlot.max_abs_u], abs(u[0]), abs(u[1]))
         if acc[GlobalSlot.have_prev] > 0.0:
             acc[GlobalSlot.tv_u] += abs(u[0] - acc[GlobalSlot.prev_u1]) + abs(u[1] - acc[GlobalSlot.prev_u2])
+        torque_quality(acc, u)
         acc[GlobalSlot.prev_u1], acc[GlobalSlot.prev_u2], acc[GlobalSlot.have_prev] = u[0], u[1], 1.0
+
+
+@hot
+def torque_quality(acc, u):
+    """One applied torque into each joint's total variation, largest step and moving-mean
+    residual. The mean is centred: the residual of sample j = k - H is taken once u_k arrives,
+    so a smooth trend leaves none (a trailing mean would lag it by H samples)."""
+    half = int(acc[GlobalSlot.hf_half])
+    width = 2 * half + 1
+    k = int(acc[GlobalSlot.hf_pushed])
+    pos = k % width
+    whole = k + 1 >= width
+    for i in range(2):
+        o = i * JOINT_SLOTS
+        if acc[GlobalSlot.have_prev] > 0.0:
+            step = abs(u[i] - acc[GlobalSlot.prev_u1 + i])
+            acc[o + JointSlot.torque_tv] += step
+            acc[o + JointSlot.torque_step_max] = max(acc[o + JointSlot.torque_step_max], step)
+        ring = ACCUMULATOR_SIZE + i * width
+        acc[o + JointSlot.torque_window_sum] += u[i] - acc[ring + pos]  # the slot holds u_(k - width), or 0
+        acc[ring + pos] = u[i]
+        if pos == width - 1:  # once per turn of the window, its sum afresh: no drift of rounding over a run
+            total = 0.0
+            for j in range(width):
+                total += acc[ring + j]
+            acc[o + JointSlot.torque_window_sum] = total
+        if whole:
+            r = acc[ring + (k - half) % width] - acc[o + JointSlot.torque_window_sum] / width
+            acc[o + JointSlot.torque_hf_sq] += r * r
+    acc[GlobalSlot.hf_pushed] = k + 1
+    if whole:
+        acc[GlobalSlot.hf_count] += 1.0
 
 
 def not_reached() -> dict:
@@ -123,6 +167,10 @@ def finalize(acc: np.ndarray, h: float, t_last: float, e0, completed: bool = Tru
         out[f"min_margin_{n}"] = a[JointSlot.min_margin]
         out[f"iae_{n}"], out[f"ise_{n}"], out[f"itae_{n}"] = a[JointSlot.iae], a[JointSlot.ise], a[JointSlot.itae]
         out[f"steady_max_abs_e_{n}"] = a[JointSlot.steady_max_abs_e]
+        out[f"torque_tv_{n}"] = a[JointSlot.torque_tv]
+        out[f"torque_step_max_{n}"] = a[JointSlot.torque_step_max]
+        count = acc[GlobalSlot.hf_count]
+        out[f"torque_hf_rms_{n}"] = math.sqrt(a[JointSlot.torque_hf_sq] / count) if count > 0 else math.nan
     out["tube_violations"] = out["violation_samples_1"] + out["violation_samples_2"]
     for slot in (GlobalSlot.int_u2, GlobalSlot.int_abs_u, GlobalSlot.max_abs_u, GlobalSlot.tv_u):
         out[slot.name] = acc[slot]
