@@ -31,7 +31,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import engine, law, plant, plugins
+from . import engine, fmu_session, law, plugins
 from .controller import Controller
 from .layouts import Law, Memory, Param
 from .scenario import Scenario
@@ -186,16 +186,16 @@ class _PlantAtRest:
             sc = sc.with_overrides(['sim.interface="ModelExchange"'])
         user = sc.plant_fmu()
         if user is None:
-            fmu = plant.start("ModelExchange", prep.plant, prep.x0, prep.h / prep.substeps)
+            fmu = fmu_session.start("ModelExchange", prep.plant, prep.x0, prep.h / prep.substeps)
             xs = prep.x0.copy()
         else:
             if user.interface != "ModelExchange":
                 raise ValueError(f"plant.fmu: {user.name} has no ModelExchange interface, whose derivatives the "
                                  "analysis linearises")
-            fmu, _, xs = plant.start_user(user, prep.x0)
-        lib = plant.library(user)
+            fmu, _, xs = fmu_session.start_user(user, prep.x0)
+        lib = fmu_session.library(user)
         self.fns, self.comp = lib.functions, lib.handle(fmu)
-        self.wires = plant.wiring(user)
+        self.wires = fmu_session.wiring(user)
         self.t, self.d = point.t, point.d
         self.n = xs.size
         self._inputs = np.zeros(engine.N_INPUTS)
