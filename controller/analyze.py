@@ -128,6 +128,10 @@ def analyze(scenario: Scenario | dict, *, mu_points: int = MU_POINTS, step: floa
     prep = engine.Prepared(sc)
     point = _operating_point(prep)
     rest = _PlantAtRest(prep, point)
+    if np.max(np.abs(rest.u)) >= prep.dist.u_max:
+        raise ValueError(f"disturbances.u_max: holding the tube's centre at t = {point.t:.4g} s takes u = "
+                         f"({rest.u[0]:.4g}, {rest.u[1]:.4g}) N.m, at or beyond the actuators' limit "
+                         f"{prep.dist.u_max:g} N.m: the loop has no rest state to linearise there")
     mus = _mu_range(prep.cp, point.t, mu_points)
     base = _linear_loop(prep, point, rest, mus, step)
     check = _linear_loop(prep, point, rest, (base.mu,), step * CHECK_FACTOR)

@@ -83,6 +83,45 @@ def test_the_plants_period_map_is_rk4_of_the_fmu_about_rest():
     assert gamma == pytest.approx(direct[:, 4:], rel=1e-6, abs=1e-9)
 
 
+def test_the_assembled_loop_is_the_one_step_maps_jacobian():
+    # the whole loop as one map of (plant, memory, delay line) over a period, differentiated directly
+    from crtube.controller import Controller
+    from crtube.controller.analyze import STEP, _fixed_memory, _operating_point, _PlantAtRest
+    from crtube.controller.layouts import Memory
+    sc = robust(1e-3, 1)
+    prep = engine.Prepared(sc)
+    point = _operating_point(prep)
+    rest = _PlantAtRest(prep, point)
+    ctl = Controller(sc)
+    mem0 = _fixed_memory(ctl, prep, point, rest)
+    keep = [j for j in range(mem0.size) if j != Memory.primed]
+    zero = np.zeros(2)
+
+    def one_period(state):
+        xs, buf = state[:4], state[-4:]
+        mem = mem0.copy()
+        mem[keep] = state[4:-4]
+        ctl.memory = mem
+        u = np.array(ctl.step(point.t, buf[:2], buf[2:], point.yr, zero, zero, prep.h))
+        measured = rest.evaluate(xs, u)[1]
+        k1 = rest.evaluate(xs, u)[0]
+        k2 = rest.evaluate(xs + prep.h / 2 * k1, u)[0]
+        k3 = rest.evaluate(xs + prep.h / 2 * k2, u)[0]
+        k4 = rest.evaluate(xs + prep.h * k3, u)[0]
+        return np.concatenate([xs + prep.h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), ctl.memory[keep], measured])
+
+    x0 = np.concatenate([rest.xs, mem0[keep], rest.evaluate(rest.xs, rest.u)[1]])
+    assert one_period(x0) == pytest.approx(x0, abs=1e-9)  # a fixed point
+    jac = np.empty((x0.size, x0.size))
+    for j in range(x0.size):
+        dx = STEP * (1e-2 if j in (0, 1, x0.size - 4, x0.size - 3) else max(1.0, abs(x0[j])))
+        xp, xm = x0.copy(), x0.copy()
+        xp[j] += dx
+        xm[j] -= dx
+        jac[:, j] = (one_period(xp) - one_period(xm)) / (2 * dx)
+    assert np.max(np.abs(np.linalg.eigvals(jac))) == pytest.approx(analyze(sc).rho, rel=1e-6)
+
+
 def test_the_dominant_mode_is_the_decay_the_loop_shows():
     # case 2 holds y_r still on [2, 4) s: after the slope change at 2 s the error returns to the
     # tube's centre at the loop's slowest rate, per sample the dominant eigenvalue
@@ -122,6 +161,8 @@ def test_cli_prints_the_analysis_and_refuses_bad_input():
     assert bad.exit_code == 2 and bad.output.startswith("crtube: error: sim.h")
     neither = runner.invoke(cli, ["analyze"])
     assert neither.exit_code == 2
+    weak = runner.invoke(cli, ["analyze", "--case", "paper1", "--set", "disturbances.u_max=1.0"])
+    assert weak.exit_code == 2 and weak.output.startswith("crtube: error: disturbances.u_max: holding the tube's")
 
 
 # Cells of h, delay, law, Tp, mismatch and plant: the analysis's verdict against a short run's.
