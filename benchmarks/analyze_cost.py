@@ -4,9 +4,8 @@ plant's in the same process.
     OPENBLAS_NUM_THREADS=1 python benchmarks/analyze_cost.py [--segments 5 20] [--repeat 5]
 
 The robust law on case 2 at h = 1e-4 s: the paper plant, then the rod of N segments per section
-with the RK4 sub-steps its default max_step 3e-4/N^2 s asks for. Each is analysed once first (the
-FMU built and loaded, the law compiled); the fastest of ``--repeat`` analyses, and the ratio to
-the paper plant's.
+(its defaults: one ROS2 step per period). Each is analysed once first (the FMU built and loaded,
+the law compiled); the fastest of ``--repeat`` analyses, and the ratio to the paper plant's.
 """
 
 import argparse
@@ -37,11 +36,9 @@ def main() -> None:
     print(f"{'plant':<28} {'states':>6} {'analysis [s]':>13} {'ratio':>7}")
     print(f"{'constant curvature':<28} {states:>6} {base:13.3f} {1.0:7.2f}", flush=True)
     for n in args.segments:
-        substeps = math.ceil(1e-4 / (3e-4 / n**2))
-        sc = paper_case(2).with_overrides([*ROBUST, 'plant.model="rod"', f"plant.segments={n}",
-                                           f"sim.substeps={substeps}"])
+        sc = paper_case(2).with_overrides([*ROBUST, 'plant.model="rod"', f"plant.segments={n}"])
         cost, states = fastest(sc, args.repeat)
-        print(f"{f'rod, N = {n} ({substeps} sub-steps)':<28} {states:>6} {cost:13.3f} {cost / base:7.2f}", flush=True)
+        print(f"{f'rod, N = {n}':<28} {states:>6} {cost:13.3f} {cost / base:7.2f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -31,7 +31,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import engine, fmu_session, law, plugins
+from . import engine, fmu_session, law, plugins, stiff
 from .controller import Controller
 from .layouts import Law, Memory, Param
 from .scenario import Scenario
@@ -258,22 +258,30 @@ class _PlantAtRest:
         raise RuntimeError(f"crtube: analyze: the plant found no rest state at theta = ({theta[0]:.4g}, "
                            f"{theta[1]:.4g}) rad (Newton did not converge)")
 
-    def one_period(self, h: float, substeps: int, step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def one_period(self, h: float, substeps: int, integrator: int, step: float) \
+            -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(phi, gamma, c): the plant over one control period as the loop steps it, linearised at rest.
 
-        At rest every RK4 stage sits at the rest state, so one RK4 step of dt is exactly
-        x' = R(dt A) x + dt S(dt A) B u with R(Z) = I + Z + Z^2/2 + Z^3/6 + Z^4/24 and
-        S(Z) = I + Z/2 + Z^2/6 + Z^3/24; ``substeps`` of them under the held torque compose."""
+        At rest every stage of a step sits at the rest state (the derivatives vanish there), so one
+        step of dt is exactly linear in (x, u): RK4's x' = R(dt A) x + dt S(dt A) B u with
+        R(Z) = I + Z + Z^2/2 + Z^3/6 + Z^4/24, S(Z) = I + Z/2 + Z^2/6 + Z^3/24; ROS2's two stages
+        with W = A (stiff.ros2). ``substeps`` of them under the held torque compose."""
         jf, jy = self.jacobian(self.xs, self.u, step)
         n = self.n
         a, b, c = jf[:, :n], jf[:, n:], jy[:, :n]
         dt = h / substeps
-        z = dt * a
         eye = np.eye(n)
-        z2 = z @ z
-        z3 = z2 @ z
-        r = eye + z + z2 / 2.0 + z3 / 6.0 + z3 @ z / 24.0
-        g = dt * (eye + z / 2.0 + z2 / 6.0 + z3 / 24.0) @ b
+        if integrator == stiff.ROS2:
+            m = np.linalg.inv(eye - stiff.GAMMA * dt * a)
+            k1x, k1u = m @ a, m @ b
+            k2x, k2u = m @ (a @ (eye + dt * k1x) - 2.0 * k1x), m @ (dt * a @ k1u + b - 2.0 * k1u)
+            r, g = eye + dt * (1.5 * k1x + 0.5 * k2x), dt * (1.5 * k1u + 0.5 * k2u)
+        else:
+            z = dt * a
+            z2 = z @ z
+            z3 = z2 @ z
+            r = eye + z + z2 / 2.0 + z3 / 6.0 + z3 @ z / 24.0
+            g = dt * (eye + z / 2.0 + z2 / 6.0 + z3 / 24.0) @ b
         # x after m sub-steps: r^m x + (r^(m-1) + ... + 1) g u, by doubling
         phi, gamma = np.eye(n), np.zeros_like(g)
         power, total, m = r, g, substeps
@@ -284,6 +292,16 @@ class _PlantAtRest:
             power = power @ power
             m >>= 1
         return phi, gamma, c
+
+
+def _integrator(sc: Scenario) -> int:
+    """The step the loop takes the plant by (simulate's choice): on ModelExchange sim.integrator;
+    a Co-Simulation plant of crtube's steps itself the same way, RK4 for the constant-curvature
+    plant, ROS2 for the rod (whose doStep's W is the spring-damper part of the Jacobian, not all of it)."""
+    rod = sc.plant.get("model") == "rod"
+    if sc.sim["interface"] == "ModelExchange":
+        return stiff.integrator(sc.sim["integrator"], rod)
+    return stiff.ROS2 if rod else stiff.RK4
 
 
 def _mu_range(cp: np.ndarray, t: float, points: int) -> np.ndarray:
@@ -308,7 +326,7 @@ class _LoopAt(NamedTuple):
 
 def _linear_loop(prep: engine.Prepared, point: _Point, rest: _PlantAtRest, mus, step: float) -> _LoopAt:
     """The linear loop at each frozen mu, at the scenario's delay; the worst of them."""
-    phi, gamma, c = rest.one_period(prep.h, prep.substeps, step)
+    phi, gamma, c = rest.one_period(prep.h, prep.substeps, _integrator(prep.scenario), step)
     ctl = Controller(prep.scenario)
     best: _LoopAt | None = None
     rhos, all_blocks = [], []

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from crtube.cli.main import cli
-from crtube.controller import analyze, engine, paper_case, simulate
+from crtube.controller import analyze, engine, paper_case, simulate, stiff
 from crtube.controller.analyze import Blocks, closed_loop
 
 ROBUST = 'controller.law="robust"'
@@ -58,7 +58,7 @@ def test_the_plants_period_map_is_rk4_of_the_fmu_about_rest():
     rest = _PlantAtRest(prep, _operating_point(prep))
     f, y = rest.evaluate(rest.xs, rest.u)
     assert np.max(np.abs(f)) < 1e-9 and y[:2] == pytest.approx(_operating_point(prep).theta, abs=1e-12)
-    phi, gamma, _ = rest.one_period(prep.h, 3, STEP)
+    phi, gamma, _ = rest.one_period(prep.h, 3, stiff.RK4, STEP)
 
     def period(x, u):  # three classical RK4 steps of the FMU's derivatives under the held torque
         dt = prep.h / 3
@@ -81,6 +81,38 @@ def test_the_plants_period_map_is_rk4_of_the_fmu_about_rest():
     direct = np.array(cols).T
     assert phi == pytest.approx(direct[:, :4], rel=1e-6, abs=1e-9)
     assert gamma == pytest.approx(direct[:, 4:], rel=1e-6, abs=1e-9)
+
+
+def test_the_plants_period_map_is_the_loops_own_ros2_step_about_rest():
+    # the rod takes ROS2 (sim.integrator = "auto"): its linearisation against stiff.ros2 itself
+    from crtube.controller.analyze import STEP, _operating_point, _PlantAtRest
+    sc = paper_case(2).with_overrides([ROBUST, 'plant.model="rod"', "plant.segments=2", "sim.h=1e-3",
+                                       "sim.substeps=2"])
+    prep = engine.Prepared(sc)
+    rest = _PlantAtRest(prep, _operating_point(prep))
+    n = rest.n
+    phi, gamma, _ = rest.one_period(prep.h, 2, stiff.ROS2, STEP)
+    ws = engine.scratch(0, 0, n, stiff.ROS2)
+
+    def period(x, u):
+        rest.evaluate(x, u)  # sets the torque the steps hold
+        x = x.copy()
+        for sub in range(2):
+            assert stiff.ros2(rest.fns, rest.comp, prep.h / 2 * sub, prep.h / 2, x, ws) == 0
+        return x
+
+    z0 = np.concatenate([rest.xs, rest.u])
+    cols = []
+    for j in range(z0.size):
+        dz = 1e-6 * max(1.0, abs(z0[j]))
+        zp, zm = z0.copy(), z0.copy()
+        zp[j] += dz
+        zm[j] -= dz
+        cols.append((period(zp[:n], zp[n:]) - period(zm[:n], zm[n:])) / (2 * dz))
+    direct = np.array(cols).T
+    scale = np.max(np.abs(direct))
+    assert np.max(np.abs(phi - direct[:, :n])) < 1e-6 * scale
+    assert np.max(np.abs(gamma - direct[:, n:])) < 1e-6 * np.max(np.abs(direct[:, n:]))
 
 
 def test_the_assembled_loop_is_the_one_step_maps_jacobian():

@@ -4,7 +4,7 @@
 
 The spectral radius of four loops (the robust law on the paper plant at h = 1e-3 s without and
 with one sample of delay, the paper's law at h = 1e-4 s, the robust law on the rod N = 5 at
-h = 1e-4 s with 20 RK4 sub-steps) for central-difference steps from 1e-9 to 1e-3 (relative).
+h = 1e-4 s) for central-difference steps from 1e-9 to 1e-3 (relative).
 A few seconds.
 """
 
@@ -18,7 +18,7 @@ LOOPS = {
     "robust, h = 1e-3, delay 1": (1, ['controller.law="robust"', "sim.h=1e-3", "disturbances.delay_steps=1"]),
     "proposed, h = 1e-4": (1, ["sim.h=1e-4"]),
     "robust, rod N = 5, h = 1e-4": (2, ['controller.law="robust"', 'plant.model="rod"', "plant.segments=5",
-                                        "sim.h=1e-4", "sim.substeps=20"]),
+                                        "sim.h=1e-4"]),
 }
 STEPS = (1e-9, 1e-7, STEP, 1e-4, 1e-3)
 
