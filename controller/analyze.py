@@ -272,9 +272,9 @@ class _PlantAtRest:
         dt = h / substeps
         eye = np.eye(n)
         if integrator == stiff.ROS2:
-            m = np.linalg.inv(eye - stiff.GAMMA * dt * a)
-            k1x, k1u = m @ a, m @ b
-            k2x, k2u = m @ (a @ (eye + dt * k1x) - 2.0 * k1x), m @ (dt * a @ k1u + b - 2.0 * k1u)
+            inv = np.linalg.inv(eye - stiff.GAMMA * dt * a)
+            k1x, k1u = inv @ a, inv @ b
+            k2x, k2u = inv @ (a @ (eye + dt * k1x) - 2.0 * k1x), inv @ (dt * a @ k1u + b - 2.0 * k1u)
             r, g = eye + dt * (1.5 * k1x + 0.5 * k2x), dt * (1.5 * k1u + 0.5 * k2u)
         else:
             z = dt * a
