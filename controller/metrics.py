@@ -103,7 +103,7 @@ def accumulate(acc, cp, t, h, x, yr, u, mon, band, e0, t_ss):
         acc[GlobalSlot.prev_u1], acc[GlobalSlot.prev_u2], acc[GlobalSlot.have_prev] = u[0], u[1], 1.0
 
 
-@hot
+@hot_inline
 def torque_quality(acc, u):
     """One applied torque into each joint's total variation, largest step and moving-mean
     residual. The mean is centred: the residual of sample j = k - H is taken once u_k arrives,

@@ -239,7 +239,7 @@ def _series(sc: Scenario, nodes: _Nodes, x: np.ndarray, u: np.ndarray, h: float)
     data.update({"mu": np.full(n + 1, np.nan), "F_tip_x": np.zeros(n + 1), "F_tip_z": np.zeros(n + 1)})
     df = pd.DataFrame({c: data[c] for c in cols})
     t_end = n * h
-    acc = metrics.new_accumulator(t_end)
+    acc = metrics.new_accumulator(t_end, h)
     band, t_ss = metrics.settle_band(nodes.cp), metrics.steady_window_start(t_end)
     mon = np.zeros(len(Monitor))
     for k in range(n + 1):
