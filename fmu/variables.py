@@ -90,11 +90,12 @@ VARIABLES: tuple[Variable, ...] = (
     # Appended after the parameters so that every earlier value reference stays what it was.
     Variable("F_tip_x", INPUT, "N", "External force on the tip of section 2, x (in the bending plane)", 0.0),
     Variable("F_tip_z", INPUT, "N", "External force on the tip of section 2, z", 0.0),
-    Variable("mounting", PARAMETER, None, "0 standing (gravity along -z), 1 hanging, 2 horizontal",
-             0, integer=True, min=0, max=2),
-    # An option beside b1, b2 (the paper has no damping): the rod plant's damping in the same units.
+    # The last real, before the one integer (the table in value-reference order); an option beside
+    # b1, b2 (the paper has no damping): the rod plant's damping in the same units.
     Variable("B_bt", PARAMETER, "N.m2.s", "Kelvin-Voigt bending damping of the backbone (adds B_bt/l_i to b_i)",
              0.0, **NON_NEGATIVE),
+    Variable("mounting", PARAMETER, None, "0 standing (gravity along -z), 1 hanging, 2 horizontal",
+             0, integer=True, min=0, max=2),
 )
 
 REALS = tuple(v for v in VARIABLES if not v.integer)
