@@ -77,7 +77,7 @@ def all_c_loop():
 
 def speed_of_light():
     """benchmarks/speed_of_light.c, which includes the C sources itself, compiled with -O2."""
-    return _library([HERE / "speed_of_light.c"], "crtube_speed_of_light", SPEED_OF_LIGHT_FLAGS)
+    return _library([HERE / "speed_of_light.c"], "crtube_all_c_loop", SPEED_OF_LIGHT_FLAGS)
 
 
 def per_step(sc, method, duration):
