@@ -20,6 +20,18 @@ def robust(h: float, delay: int = 0, case: int = 1, *more: str):
     return paper_case(case).with_overrides([ROBUST, f"sim.h={h}", f"disturbances.delay_steps={delay}", *more])
 
 
+
+def _central_jacobian(f, z0: np.ndarray) -> np.ndarray:
+    """The Jacobian of ``f`` at ``z0`` by central differences, a step of 1e-6 relative (at least 1e-6)."""
+    cols = []
+    for j in range(z0.size):
+        dz = 1e-6 * max(1.0, abs(z0[j]))
+        zp, zm = z0.copy(), z0.copy()
+        zp[j] += dz
+        zm[j] -= dz
+        cols.append((f(zp) - f(zm)) / (2 * dz))
+    return np.array(cols).T
+
 def test_robust_law_on_the_paper_plant_holds_without_delay_and_not_with_one_sample():
     fast, slow = analyze(robust(1e-4)), analyze(robust(1e-3))
     assert fast.rho < 1 and slow.rho < 1
@@ -70,15 +82,7 @@ def test_the_plants_period_map_is_rk4_of_the_fmu_about_rest():
             x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         return x
 
-    z0 = np.concatenate([rest.xs, rest.u])
-    cols = []
-    for j in range(z0.size):
-        dz = 1e-6 * max(1.0, abs(z0[j]))
-        zp, zm = z0.copy(), z0.copy()
-        zp[j] += dz
-        zm[j] -= dz
-        cols.append((period(zp[:4], zp[4:]) - period(zm[:4], zm[4:])) / (2 * dz))
-    direct = np.array(cols).T
+    direct = _central_jacobian(lambda z: period(z[:4], z[4:]), np.concatenate([rest.xs, rest.u]))
     assert phi == pytest.approx(direct[:, :4], rel=1e-6, abs=1e-9)
     assert gamma == pytest.approx(direct[:, 4:], rel=1e-6, abs=1e-9)
 
@@ -101,15 +105,7 @@ def test_the_plants_period_map_is_the_loops_own_ros2_step_about_rest():
             assert stiff.ros2(rest.fns, rest.comp, prep.h / 2 * sub, prep.h / 2, x, ws) == 0
         return x
 
-    z0 = np.concatenate([rest.xs, rest.u])
-    cols = []
-    for j in range(z0.size):
-        dz = 1e-6 * max(1.0, abs(z0[j]))
-        zp, zm = z0.copy(), z0.copy()
-        zp[j] += dz
-        zm[j] -= dz
-        cols.append((period(zp[:n], zp[n:]) - period(zm[:n], zm[n:])) / (2 * dz))
-    direct = np.array(cols).T
+    direct = _central_jacobian(lambda z: period(z[:n], z[n:]), np.concatenate([rest.xs, rest.u]))
     scale = np.max(np.abs(direct))
     assert np.max(np.abs(phi - direct[:, :n])) < 1e-6 * scale
     assert np.max(np.abs(gamma - direct[:, n:])) < 1e-6 * np.max(np.abs(direct[:, n:]))

@@ -122,8 +122,8 @@ def rod(rod_fmu):
         r.free()
 
 
-def _two_dof_static(params: dict, tau) -> np.ndarray:
-    """The two-DoF plant's static answer: Newton on its own FMU's accelerations at rest."""
+def _two_dof_in_continuous_time(params: dict):
+    """The two-DoF plant FMU (ModelExchange) with ``params`` set, in continuous-time mode."""
     from crtube.fmu import instantiate
     from crtube.fmu.loader import set_values
     fmu = instantiate("ModelExchange")
@@ -132,6 +132,12 @@ def _two_dof_static(params: dict, tau) -> np.ndarray:
     set_values(fmu, params)
     fmu.exitInitializationMode()
     fmu.enterContinuousTimeMode()
+    return fmu
+
+
+def _two_dof_static(params: dict, tau) -> np.ndarray:
+    """The two-DoF plant's static answer: Newton on its own FMU's accelerations at rest."""
+    fmu = _two_dof_in_continuous_time(params)
     vr = {v.name: v.valueReference for v in read_model_description(str(build.HERE / build.FMU_NAME)).modelVariables}
     fmu.setReal([vr["tau1"], vr["tau2"]], list(tau))
 
@@ -610,17 +616,11 @@ def test_rod_b_bt_is_a_damping_of_each_joints_curvature_rate(rod):
 
 def test_two_dof_plant_takes_b_bt_as_b_over_l():
     """The paper's plant keeps b1 = b2 = B_bt = 0; B_bt adds B_bt/l_i to b_i, exactly."""
-    from crtube.fmu import instantiate, variables
-    from crtube.fmu.loader import set_values
+    from crtube.fmu import variables
     assert variables.by_name("B_bt").start == 0.0
 
     def derivatives(params):
-        fmu = instantiate("ModelExchange")
-        fmu.setupExperiment(startTime=0.0)
-        fmu.enterInitializationMode()
-        set_values(fmu, params)
-        fmu.exitInitializationMode()
-        fmu.enterContinuousTimeMode()
+        fmu = _two_dof_in_continuous_time(params)
         x, dx = np.array([0.3, -0.2, 1.5, -2.0]), np.zeros(4)
         fmu.setContinuousStates(_ptr(x), 4)
         fmu.getDerivatives(_ptr(dx), 4)
