@@ -32,7 +32,7 @@ from typing import NamedTuple
 import numpy as np
 import scipy.linalg
 
-from . import engine, fmu_session, law, plugins, stiff
+from . import delay_roots, engine, fmu_session, law, plugins, stiff
 from .controller import Controller
 from .layouts import FLEX_MAX_DELAY, FlexMemory, Law, Memory, Param
 from .scenario import Scenario
@@ -44,6 +44,8 @@ STEP = float(np.finfo(float).eps) ** (1.0 / 3.0)  # 6.1e-6
 CHECK_FACTOR = 4.0
 MU_POINTS = 17
 MAX_EXTRA_DELAY = 64
+SMALL_LOOP = 100   # rows of a loop matrix whose eigenvalues cost less than the delay margin's sweep
+CHUNK = 8   # delays the delay margin's sweep settles at a time: it stops at the first chunk with a root outside
 REST_TOLERANCE = 1e-12   # Newton on the plant's rest state stops at a step this small (relative)
 REST_ITERATIONS = 30
 
@@ -144,7 +146,7 @@ def analyze(scenario: Scenario | dict, *, mu_points: int = MU_POINTS, step: floa
     damping = -s.real / abs(s) if abs(s) > 0 and math.isfinite(abs(s)) else 1.0
     return Analysis(
         rho=base.rho, mu=base.mu if base.has_mu else math.nan, eigenvalue=lam, frequency=frequency, damping=damping,
-        delay_margin=_delay_margin(base.blocks, prep.dist.delay, base.rho),
+        delay_margin=_delay_margin(base.blocks, prep.dist.delay, base.rho, worst),
         delay=prep.dist.delay, h=prep.h, t=point.t, theta=(float(point.theta[0]), float(point.theta[1])),
         torque=(float(rest.u[0]), float(rest.u[1])), states=base.states,
         rho_by_mu=tuple((float(m), float(r)) for m, r in zip(mus, base.rho_by_mu, strict=True)) if base.has_mu else (),
@@ -529,11 +531,46 @@ def spectral_radius(b: Blocks, delay: int) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(closed_loop(b, delay)))))
 
 
-def _delay_margin(blocks: tuple[Blocks, ...], delay: int, rho: float) -> int | None:
-    """The fewest extra samples of delay that make rho >= 1 at some frozen mu."""
+def _delay_margin(blocks: tuple[Blocks, ...], delay: int, rho: float, worst: Blocks) -> int | None:
+    """The fewest extra samples of delay that make rho >= 1 at some frozen mu (``worst``: the block
+    of the largest rho at the scenario's delay).
+
+    The loop's matrix decides each extra delay at which it has at most SMALL_LOOP rows (its
+    eigenvalues cost less there than the sweep). Beyond, a sweep of the loop gain counts the roots
+    outside the unit circle at each delay (delay_roots), CHUNK delays at a time, and the matrix
+    confirms the first delay with one: rho >= 1 there and < 1 a sample before it (none up to
+    MAX_EXTRA_DELAY: rho < 1 there on the worst block). Where the sweep does not settle or the
+    matrix does not confirm it, the matrix decides each of those delays in turn."""
     if rho >= 1.0:
         return 0
-    for extra in range(1, MAX_EXTRA_DELAY + 1):
-        if any(spectral_radius(b, delay + extra) >= 1.0 for b in blocks):
+    rows = blocks[0].phi.shape[0] + blocks[0].mm.shape[0] + 4 * delay
+    small = min(max(0, (SMALL_LOOP - rows) // 4), MAX_EXTRA_DELAY)
+    found = _scan(blocks, delay, 1, small)
+    if found is not None or small == MAX_EXTRA_DELAY:
+        return found
+    sweep = delay_roots.Sweep(blocks, delay, delay + MAX_EXTRA_DELAY)
+    for lo in range(small + 1, MAX_EXTRA_DELAY + 1, CHUNK):
+        extras = np.arange(lo, min(lo + CHUNK, MAX_EXTRA_DELAY + 1))
+        counts = sweep.roots(delay + extras)
+        if counts is None:
+            return _scan(blocks, delay, lo, MAX_EXTRA_DELAY)
+        unstable = np.flatnonzero(np.any(counts > 0, axis=0))
+        if unstable.size:
+            extra, first = int(extras[unstable[0]]), blocks[int(np.argmax(counts[:, unstable[0]] > 0))]
+            confirmed = spectral_radius(first, delay + extra) >= 1.0 and (
+                extra == small + 1 or not _unstable_at(blocks, delay + extra - 1))
+            return extra if confirmed else _scan(blocks, delay, small + 1, MAX_EXTRA_DELAY)
+    last = spectral_radius(worst, delay + MAX_EXTRA_DELAY) < 1.0
+    return None if last else _scan(blocks, delay, small + 1, MAX_EXTRA_DELAY)
+
+
+def _unstable_at(blocks: tuple[Blocks, ...], delay: int) -> bool:
+    return any(spectral_radius(b, delay) >= 1.0 for b in blocks)
+
+
+def _scan(blocks: tuple[Blocks, ...], delay: int, first: int, last: int) -> int | None:
+    """The first extra delay in first..last with rho >= 1 at some frozen mu, by the loop's matrix at each."""
+    for extra in range(first, last + 1):
+        if _unstable_at(blocks, delay + extra):
             return extra
     return None
