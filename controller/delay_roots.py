@@ -1,5 +1,5 @@
-"""``unstable_roots(blocks, delay, extra)``: how many roots of the linear loop lie outside the unit
-circle at each of ``delay + 1 .. delay + extra`` samples of delay, from one sweep of its loop gain.
+"""``Sweep(blocks, delay, longest).roots(shifts)``: how many roots of the linear loop lie outside the
+unit circle at each delay in ``shifts`` (samples), from one sweep of its loop gain.
 
 A uniform delay of D samples gives the loop the characteristic equation det(I - z^-D L(z)) = 0,
 L(z) = K(z) P(z) the loop gain broken at the torque (the plant P from torque to measurement, the law
@@ -11,10 +11,11 @@ g_D = f_D / f_D0 about 0 along |z| = 1 (f_D and f_D0 share their poles, L's, so 
 has none: a law's integrator at z = 1 cancels). The system is real, so half the circle, z = e^(j theta)
 with theta in [0, pi], carries half the winding.
 
-The sweep is refined until no sample-to-sample phase step of any g_D exceeds PHASE_STEP: a root near
-the circle turns the phase by about pi within its distance from it, which a coarser grid shows as a
-large step. What the sweep cannot settle (a step that will not shrink, a count that is not a whole
-non-negative number) is None: the caller decides those delays by the loop's matrix.
+The sweep is refined until no sample-to-sample step of log g_D (its phase and its magnitude)
+exceeds STEP: a root near the circle turns the phase by about pi within its distance from it, which
+a coarser grid shows as a large step. What the sweep cannot settle (a step that will not shrink, a
+count that is not a whole non-negative number) is None: the caller decides those delays by the
+loop's matrix.
 """
 
 from __future__ import annotations
