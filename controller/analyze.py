@@ -25,12 +25,14 @@ from __future__ import annotations
 
 import cmath
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg
+import threadpoolctl
 
 from . import delay_roots, engine, fmu_session, law, plugins, stiff
 from .controller import Controller
@@ -130,6 +132,19 @@ class Blocks(NamedTuple):
     mm: np.ndarray
 
 
+def _one_blas_thread(f):
+    """Runs ``f`` on one BLAS thread. Its matrices (tens to a few hundred rows) gain nothing from
+    more, and lose seconds waiting on threads when the cores are busy (docs/analysis.md, "Cost");
+    and one thread gives the same bits on any machine load, in the CLI, the API and a campaign's
+    worker alike."""
+    @functools.wraps(f)
+    def on_one_thread(*args, **kwargs):
+        with threadpoolctl.threadpool_limits(limits=1, user_api="blas"):
+            return f(*args, **kwargs)
+    return on_one_thread
+
+
+@_one_blas_thread
 def analyze(scenario: Scenario | dict, *, mu_points: int = MU_POINTS, step: float = STEP) -> Analysis:
     """The spectral radius, dominant mode and delay margin of the scenario's sampled loop (module
     doc). ``step``: the central differences' relative step (``step_check`` repeats them at
@@ -186,6 +201,7 @@ def _torque_noise(b: Blocks, delay: int, noise: tuple[float, float, float]) -> t
     return float(math.sqrt(max(var[0], 0.0))), float(math.sqrt(max(var[1], 0.0)))
 
 
+@_one_blas_thread
 def small_signal_rho(scenario: Scenario) -> float:
     """``analyze(scenario).rho`` without the rest of the analysis (the delay margin's search, the
     step check, the noise), or nan for a loop the analysis does not take (a controller FMU, a
