@@ -35,12 +35,22 @@ from .status import DIVERGENCE_LIMIT
 LAG_FRACTION = 0.3       # omega_c <= LAG_FRACTION / (the loop's lag: h/2 + delay h + the filter's)
 SAMPLE_FRACTION = 0.2    # omega_c <= SAMPLE_FRACTION / h: a sampled loop well inside its Nyquist rate
 MODE_FACTOR = 6.0        # omega_c <= MODE_FACTOR x the design model's first mode
+# A design model with the backbone's mass (model.rho_l > 0) stands for a continuum, whose modes
+# beyond the model's first it does not carry (its own second is a Rayleigh-Ritz upper bound, 57 %
+# above the damped rod's): the continuum's second mode is taken at CONTINUUM_RATIO x the first
+# (a uniform clamped-free beam's (4.694/1.875)^2), and the s-loop's pole mu + gamma = (1 +
+# GAMMA_FACTOR) omega_c kept at CONTINUUM_FRACTION of it
+CONTINUUM_RATIO = (4.694091 / 1.875104) ** 2
+CONTINUUM_FRACTION = 0.5
 OBSERVER_FACTOR = 3.0    # the observer's poles at OBSERVER_FACTOR omega_c (capped at 0.3 / h)
 # The tendon drive's command: DRIVE_MEAN of the one whose torque averages the law's over the period
 # (what the law's step assumes; alone, it rings at the sample rate, by (beta - kappa)/(1 - kappa) =
 # -0.94 per sample at T_a = 5 h), the rest of the one whose torque reaches it at the period's end
 # (no ringing, but half a period of lag the step does not see): the ringing falls to -0.70 per sample
 DRIVE_MEAN = 0.75
+# The error transformation's logit ends where eps (1 - eps) ln(eps/(1 - eps)) peaks in size (the
+# root of (1 - 2 eps) ln(eps/(1 - eps)) + 1 = 0), and continues by its tangent beyond (``transform``)
+EPS_LINEAR = 0.17604088548519864
 GAMMA_FACTOR = 2.0       # gamma = GAMMA_FACTOR omega_c: the s-loop at 3 omega_c, the z-loop at omega_c
 
 
@@ -54,7 +64,7 @@ class Design(NamedTuple):
     filter_lag: float     # [s] the sensor filter's part of it, 2 zeta_f/omega_f
     drive_lag: float      # [s] the tendon drive's time constant T_a, which the law inverts (0: none)
     first_mode: float     # [rad/s] the design model's first mode
-    limit: str            # which limit set omega_c: "lag", "sampling", "mode" or "cap" (controller.mu_max)
+    limit: str            # which limit set omega_c: "lag", "sampling", "mode", "continuum" or "cap" (controller.mu_max)
 
 
 def first_mode(mp: np.ndarray) -> float:
@@ -91,16 +101,20 @@ def observer_gains(h: float, lag: float, pole: float) -> tuple[float, float, flo
 
 def design(h: float, delay: int, filter_lag: float, drive_lag: float, mp: np.ndarray, cap: float = math.inf) -> Design:
     """The bandwidth rule: omega_c the smallest of LAG_FRACTION/lag, SAMPLE_FRACTION/h,
-    MODE_FACTOR x the design model's first mode and ``cap`` (controller.mu_max); gamma and the
-    observer in proportion. The lag
+    MODE_FACTOR x the design model's first mode, on a design model with the backbone's mass the
+    continuum's second mode's limit CONTINUUM_FRACTION CONTINUUM_RATIO first mode/(1 + GAMMA_FACTOR),
+    and ``cap`` (controller.mu_max); gamma and the observer in proportion. The lag
     counts the hold (h/2), the delay and the filter's 2 zeta_f/omega_f: the predictor removes the
     delay only as far as the model is right, and the filter only to first order. The tendon drive
     adds nothing: the law inverts it on each period's mean (``control``)."""
     lag = h * (0.5 + delay) + filter_lag
     mode = first_mode(mp)
-    limits = {"lag": LAG_FRACTION / lag, "sampling": SAMPLE_FRACTION / h, "mode": MODE_FACTOR * mode, "cap": cap}
+    limits = {"lag": LAG_FRACTION / lag, "sampling": SAMPLE_FRACTION / h, "mode": MODE_FACTOR * mode,
+              "continuum": CONTINUUM_FRACTION * CONTINUUM_RATIO * mode / (1.0 + GAMMA_FACTOR), "cap": cap}
     if mode <= 0.0:
-        del limits["mode"]  # a design model without stiffness has no mode to stay below
+        del limits["mode"], limits["continuum"]  # a design model without stiffness has no mode to stay below
+    elif not mp[nominal.RHO_L] > 0.0:
+        del limits["continuum"]  # a lumped design model: the robot it stands for has no modes beyond its two
     which = min(limits, key=lambda k: limits[k])
     wc = limits[which]
     pole = min(OBSERVER_FACTOR * wc, 0.3 / h)
@@ -155,11 +169,37 @@ def _gain(cp, t):
 
 
 @hot
+def transform(e, de, b_lo, db_lo, ddb_lo, w, dw, ddw):
+    """law.transform's logit z = ln(eps/(1 - eps)) on [EPS_LINEAR, 1 - EPS_LINEAR], continued by its
+    tangent beyond: z, dz/dt, r, dr/dt, d omega/dt. Where the logit holds, an acceleration error da
+    of the law's model settles the loop at z/r = da/(mu (mu + gamma)), and z/r = eps (1 - eps) w z
+    peaks in size at EPS_LINEAR: nearer the wall the logit pushes back less, so a force beyond that
+    peak ran the error to the wall, where a clamped eps (law.transform) gives r ~ 1/(eps_min w)
+    and a torque ~ r de^2 (the run diverged). The tangent keeps r at its value there, and z/r
+    growing with e: such a force leaves the tube, by as much as the linear law with those gains
+    lets it, and the run says so."""
+    eps = (e - b_lo) / w
+    if EPS_LINEAR <= eps <= 1.0 - EPS_LINEAR:
+        _, z, dz, r, dr, _, dom = law.transform(e, de, b_lo, db_lo, ddb_lo, w, dw, ddw, EPS_LINEAR)
+        return z, dz, r, dr, dom
+    edge = EPS_LINEAR if eps < EPS_LINEAR else 1.0 - EPS_LINEAR
+    slope = 1.0 / (EPS_LINEAR * (1.0 - EPS_LINEAR))  # dz/d eps at the edge, and beyond it
+    z = math.log(edge / (1.0 - edge)) + slope * (eps - edge)
+    r = slope / w
+    om = -r * (db_lo + eps * dw)
+    dz = r * de + om
+    deps = (de - db_lo - eps * dw) / w
+    dr = -r * dw / w
+    dom = -dr * (db_lo + eps * dw) - r * (ddb_lo + deps * dw + eps * ddw)
+    return z, dz, r, dr, dom
+
+
+@hot
 def _joint(cp, i, t, e, de, mu, dmu, f, ddyr, mon, h):
-    """The robust law's joint (law._joint) with this law's gamma and no set-valued layer:
-    returns (s, r, the model-based part of the acceleration)."""
+    """The robust law's joint (law._joint) with this law's gamma, no set-valued layer and its own
+    transformation (``transform``): returns (s, r, the model-based part of the acceleration)."""
     b_lo, _, db_lo, ddb_lo, w, dw, ddw = law.tube_monitor(cp, i, t, e, mon)
-    _, z, dz, r, dr, _, dom = law.transform(e, de, b_lo, db_lo, ddb_lo, w, dw, ddw, cp[Param.eps_min])
+    z, dz, r, dr, dom = transform(e, de, b_lo, db_lo, ddb_lo, w, dw, ddw)
     mon[Monitor.z1 + i] = z
     sv = dz + mu * z
     mon[Monitor.s1 + i] = sv

@@ -108,10 +108,27 @@ def test_a_damped_rod_of_five_segments_is_held_at_1_khz_with_one_sample_of_delay
                                        "sim.duration=1.0"])
     assert sc.flex_design().limit == "cap"
     assert analyze(sc).rho < 1 and simulate(sc).status == "ok"
-    # at the rule's own bandwidth (its design model knows nothing of the rod's higher modes, and no
-    # sensor filter removes them) the loop is unstable, and the analysis says so before the run
-    rule = sc.with_overrides(["controller.mu_max=1000"])
+    # at the rule's bandwidth from the lumped design model (it knows nothing of the rod's higher
+    # modes, and no sensor filter removes them) the loop is unstable, and the analysis says so before the run
+    rule = paper_case(2).with_overrides([FLEX, 'plant.model="rod"', "plant.segments=5", "sim.h=1e-3",
+                                         "disturbances.delay_steps=1", "sim.duration=1.0"])
+    assert rule.flex_design().limit == "mode"
     assert analyze(rule).rho > 1 and simulate(rule).status == "diverged"
+
+
+def test_the_rule_keeps_a_continuum_design_model_s_loop_below_its_second_mode():
+    from crtube.controller.robust_flex import CONTINUUM_FRACTION, CONTINUUM_RATIO, GAMMA_FACTOR
+    rod = [FLEX, 'plant.model="rod"', "plant.segments=5", "sim.h=1e-3", "disturbances.delay_steps=1",
+           'drive.model="tendon"', "sensor.omega_f=300"]
+    d = paper_case(3).with_overrides([*rod, "model.rho_l=0.0555"]).flex_design()
+    assert d.limit == "continuum" and d.first_mode == pytest.approx(2 * math.pi * 4.02, rel=0.01)
+    assert d.mu + d.gamma == pytest.approx(CONTINUUM_FRACTION * CONTINUUM_RATIO * d.first_mode)
+    assert d.mu == pytest.approx(0.5 * 6.267 * d.first_mode / (1 + GAMMA_FACTOR), rel=1e-3)
+    # a lumped design model (the paper's plant, or the rod without rho_l) stands for no continuum
+    lumped = paper_case(3).with_overrides(rod).flex_design()
+    assert lumped.limit == "lag" and lumped.mu == pytest.approx(0.3 / (1.5e-3 + 2 * 0.7071 / 300), rel=1e-3)
+    paper = paper_case(1).with_overrides([FLEX, "sim.h=1e-3", "disturbances.delay_steps=1"]).flex_design()
+    assert paper.limit == "mode"
 
 
 def test_the_bench_rod_of_five_segments_is_held_at_1_khz_on_the_drive_through_the_sensor():
@@ -119,9 +136,8 @@ def test_the_bench_rod_of_five_segments_is_held_at_1_khz_on_the_drive_through_th
     # of delay, theta only with noise and the encoder; case 3's tube (Tc = Tp = 0.5 s): the tube
     # that closes in 0.25 s (cases 1, 2) is lost in the transient at this bandwidth
     sc = paper_case(3).with_overrides([FLEX, 'plant.model="rod"', "plant.segments=5", "model.rho_l=0.0555",
-                                       'drive.model="tendon"', "sensor.omega_f=300", "controller.mu_max=20",
-                                       *BENCH[:5], "sim.duration=1.5"])
-    assert sc.flex_design().drive_lag == 5e-3
+                                       'drive.model="tendon"', "sensor.omega_f=300", *BENCH[:5], "sim.duration=1.5"])
+    assert sc.flex_design().drive_lag == 5e-3 and sc.flex_design().limit == "continuum"  # the rule's bandwidth
     r = simulate(sc)
     m = r.metrics()
     assert r.status == "ok" and min(m["min_margin_1"], m["min_margin_2"]) > 1e-3
@@ -134,6 +150,69 @@ def test_without_its_model_of_the_drive_the_bench_rod_is_lost(monkeypatch):
     rule = robust_flex.design
     monkeypatch.setattr(robust_flex, "design", lambda *a, **k: rule(*a, **k)._replace(drive_lag=0.0))
     sc = paper_case(3).with_overrides([FLEX, 'plant.model="rod"', "plant.segments=5", "model.rho_l=0.0555",
-                                       'drive.model="tendon"', "sensor.omega_f=300", "controller.mu_max=20",
-                                       *BENCH[:5], "sim.duration=1.5"])
-    assert sc.flex_design().drive_lag == 0.0 and simulate(sc).status == "diverged"
+                                       'drive.model="tendon"', "sensor.omega_f=300", *BENCH[:5], "sim.duration=1.5"])
+    r = simulate(sc)
+    # it leaves the tube by more than the tube's final half-width (5 mrad); with the law's logit
+    # clamped at the wall (law.transform), it diverged there
+    assert sc.flex_design().drive_lag == 0.0 and r.status == "tube_violated"
+    assert min(r.metrics()["min_margin_1"], r.metrics()["min_margin_2"]) < -5e-3
+
+
+def _tube_path(t):
+    """A tube closing and an error crossing it (and its wall) smoothly: e, b_lo, w and their derivatives."""
+    b = (-0.3 + 0.2 * t, 0.2, 0.0)
+    w = (0.4 - 0.3 * t * t, -0.6 * t, -0.6)
+    e = (-0.35 + 0.5 * t + 0.3 * t * t, 0.5 + 0.6 * t, 0.6)
+    return e, b, w
+
+
+@pytest.mark.parametrize("t", [0.05, 0.3, 0.6, 0.9])
+def test_the_flex_transformation_is_the_logit_inside_its_band_and_its_tangent_beyond(t):
+    from crtube.controller import law
+    from crtube.controller.robust_flex import EPS_LINEAR, transform
+
+    def at(t):
+        (e, de, _), (b, db, ddb), (w, dw, ddw) = _tube_path(t)
+        return transform(e, de, b, db, ddb, w, dw, ddw), (e - b) / w, (e, de, b, db, ddb, w, dw, ddw)
+    (z, dz, r, dr, dom), eps, args = at(t)
+    if EPS_LINEAR <= eps <= 1 - EPS_LINEAR:
+        _, z0, dz0, r0, dr0, _, dom0 = law.transform(*args, 1e-6)
+        assert (z, dz, r, dr, dom) == (z0, dz0, r0, dr0, dom0)
+    else:
+        w = args[5]
+        assert r == pytest.approx(1 / (EPS_LINEAR * (1 - EPS_LINEAR) * w), rel=1e-12)
+    # its rates are those of its values along the path, and r = dz/de
+    dt = 1e-6
+    (zp, _, rp, _, _), _, ap = at(t + dt)
+    (zm, _, rm, _, _), _, am = at(t - dt)
+    assert dz == pytest.approx((zp - zm) / (2 * dt), rel=1e-6)
+    assert dr == pytest.approx((rp - rm) / (2 * dt), rel=1e-6)
+    omega = lambda a, r: -r * (a[3] + (a[0] - a[2]) / a[5] * a[6])
+    assert dom == pytest.approx((omega(ap, rp) - omega(am, rm)) / (2 * dt), rel=1e-6)
+    e, de, b, db, ddb, w, dw, ddw = args
+    zq = transform(e + 1e-7, de, b, db, ddb, w, dw, ddw)[0]
+    assert r == pytest.approx((zq - z) / 1e-7, rel=1e-5)
+
+
+def test_the_flex_transformation_is_continuous_at_the_ends_of_its_band():
+    from crtube.controller.robust_flex import EPS_LINEAR, transform
+    for edge in (EPS_LINEAR, 1 - EPS_LINEAR):
+        inside, beyond = (transform(edge + s * 1e-12, 0.3, 0.0, 0.1, 0.0, 1.0, -0.2, 0.0) for s in (
+            1 if edge < 0.5 else -1, -1 if edge < 0.5 else 1))
+        assert np.allclose(inside[:3], beyond[:3], rtol=1e-9, atol=1e-9)  # z, dz/dt, r (the tangent is C1)
+    # and it ends where the logit's z/r = eps (1 - eps) ln(eps/(1 - eps)) w is largest in size
+    g = lambda x: x * (1 - x) * math.log(x / (1 - x))
+    assert abs(g(EPS_LINEAR)) > max(abs(g(EPS_LINEAR - 1e-4)), abs(g(EPS_LINEAR + 1e-4)))
+
+
+def test_a_tip_force_too_big_for_the_bench_rod_s_tube_leaves_it_and_the_run_says_so():
+    # 1 N of respiration on the bench rod: more than the law's bandwidth rejects inside the 5 mrad
+    # half-width; the error leaves the tube and comes back, with bounded torque, instead of running
+    # to the clamped wall, where the logit's r ~ 1/(eps_min w) made the torque diverge
+    sc = paper_case(3).with_overrides([FLEX, 'plant.model="rod"', "plant.segments=5", "model.rho_l=0.0555",
+                                       'drive.model="tendon"', "sensor.omega_f=300", *BENCH[:5], "sim.duration=1.5",
+                                       'disturbances.components.resp={kind="tip_sine", amplitude=1.0, frequency=0.25}'])
+    r = simulate(sc)
+    m = r.metrics()
+    assert r.status == "tube_violated" and m["min_margin_2"] < -1e-3
+    assert m["max_abs_u"] < 5.0

@@ -5,12 +5,12 @@
 Case 2 on the rod of 5 segments per section with its own defaults (disk inertia, Kelvin-Voigt
 damping B_bt = 5e-4 N.m2.s), no sensor filter and no tendon drive, at h = 1e-3 s with one sample
 of delay, 1 s runs: the analysis and the run at the bandwidth the rule sets and at caps
-(controller.mu_max) below it, with the lumped design model and with the backbone's mass. With
---forces: 3 s runs at mu_max = 20 with the bench's theta noise, encoder and the tip forces one by one.
-With --bench: the bench robot's rod, with the tendon drive (T_a = 5 ms) and the sensor's low-pass
-(omega_f = 300 rad/s), at mu_max = 20, 3 s runs, cases 1-3 and N = 5, 10, 20. With --limits: on
-case 3, the largest respiration and heartbeat force held alone, and the tube's final width held
-under both (--matched: with the modal-matched design model, model.J1, J2, at mu_max = 30).
+(controller.mu_max) other than it, with the lumped design model and with the backbone's mass. With
+--forces: 3 s runs at the rule's bandwidth with the bench's theta noise, encoder and the tip forces
+one by one. With --bench: the bench robot's rod, with the tendon drive (T_a = 5 ms) and the sensor's
+low-pass (omega_f = 300 rad/s), at the rule's bandwidth, 3 s runs, cases 1-3, N = 5, 10, 20, h = 1e-3
+and 1e-4 s. With --limits: on case 3, the largest respiration and heartbeat force held alone, and the
+tube's final width held under both (--matched: with the modal-matched design model, model.J1, J2).
 """
 
 from __future__ import annotations
@@ -23,8 +23,7 @@ ROD = ['controller.law="robust_flex"', 'plant.model="rod"', "plant.segments=5", 
        "disturbances.delay_steps=1", "sim.duration=1.0"]
 ROWS = (("lumped", []), ("backbone's mass", ["model.rho_l=0.0555"]),
         *((f"backbone's mass, mu_max = {c:g}", ["model.rho_l=0.0555", f"controller.mu_max={c}"]) for c in (75, 30, 20)),
-        ("backbone's mass, mu_max = 30, Tp = Tc = 0.5 s", ["model.rho_l=0.0555", "controller.mu_max=30",
-                                                          "controller.Tp=0.5", "controller.Tc=0.5"]))
+        ("backbone's mass, Tp = Tc = 0.5 s", ["model.rho_l=0.0555", "controller.Tp=0.5", "controller.Tc=0.5"]))
 
 
 def main() -> None:
@@ -51,8 +50,7 @@ def forces() -> None:
                        ("and 0.1 N of heartbeat", NOISE + HEART), ("0.5 N of respiration alone", RESP),
                        ("θ noise and encoder, Tp = Tc = 0.5 s", NOISE + SLOW),
                        ("and 0.5 N of respiration, Tp = Tc = 0.5 s", NOISE + RESP + SLOW)):
-        sc = paper_case(2).with_overrides([*ROD[:-1], "sim.duration=3.0", "model.rho_l=0.0555", "controller.mu_max=20",
-                                           *sets])
+        sc = paper_case(2).with_overrides([*ROD[:-1], "sim.duration=3.0", "model.rho_l=0.0555", *sets])
         r = simulate(sc)
         m = r.metrics()
         run = str(r.status) if r.status.completed else f"{r.status} at {m['t_reached']:.3g} s"
@@ -65,8 +63,7 @@ HEART2 = ['disturbances.components.heart={kind="tip_sine", amplitude=0.2, freque
 
 
 def _row(name: str, case: int, sets: list[str]) -> None:
-    sc = paper_case(case).with_overrides([*ROD[:-1], "sim.duration=3.0", "model.rho_l=0.0555", *DRIVE_FILTER,
-                                          "controller.mu_max=20", *sets])
+    sc = paper_case(case).with_overrides([*ROD[:-1], "sim.duration=3.0", "model.rho_l=0.0555", *DRIVE_FILTER, *sets])
     d = sc.flex_design()
     r = simulate(sc)
     m = r.metrics()
@@ -79,41 +76,45 @@ def _row(name: str, case: int, sets: list[str]) -> None:
 
 
 def bench() -> None:
-    """The bench robot's rod: the drive and the filter, robust_flex at mu_max = 20, 3 s runs."""
+    """The bench robot's rod: the drive and the filter, robust_flex at the rule's bandwidth, 3 s runs."""
     print("| with the drive and the filter | case | ω_c [1/s] (limit) | ρ | run | min margin [mrad] "
           "| torque_hf_rms_1, _2 [N·m] |")
     print("|---|---|---|---|---|---|---|")
     for case in (1, 2, 3):
         _row("no noise, no force", case, [])
-    _row("θ noise and encoder, θ only", 3, NOISE)
-    _row("and both tip forces", 3, NOISE + RESP + HEART2)
+    for case in (1, 2, 3):
+        _row("θ noise and encoder, θ only", case, NOISE)
+    for case in (1, 2, 3):
+        _row("and both tip forces", case, NOISE + RESP + HEART2)
     for n in (10, 20):
         _row(f"θ noise and encoder, θ only, N = {n}", 3, [*NOISE, f"plant.segments={n}"])
+        _row(f"and both tip forces, N = {n}", 3, [*NOISE, *RESP, *HEART2, f"plant.segments={n}"])
     _row("θ noise and encoder, θ only, h = 1e-4 s", 3, [*NOISE, "sim.h=1e-4"])
+    _row("and both tip forces, h = 1e-4 s", 3, [*NOISE, *RESP, *HEART2, "sim.h=1e-4"])
 
 
 # the modal-matched design model (docs/rod-plant.md): its first two modes are the rod's
-MATCHED = ["model.J1=2.155e-4", "model.J2=1.161e-4", "controller.mu_max=30"]
+MATCHED = ["model.J1=2.155e-4", "model.J2=1.161e-4"]
 
 
 def limits(design: list[str]) -> None:
     """What the bench rod holds on case 3: each tip force alone, and the tube's final width under both."""
-    print("| on case 3, with θ noise and encoder | run | min margin [mrad] | torque_hf_rms_1, _2 [N·m] |")
-    print("|---|---|---|---|")
+    print("| on case 3, with θ noise and encoder | ω_c [1/s] | run | min margin [mrad] | torque_hf_rms_1, _2 [N·m] |")
+    print("|---|---|---|---|---|")
     rows = [(f"respiration {a} N", [(f'disturbances.components.resp={{kind="tip_sine", amplitude={a}, '
-                                    'frequency=0.25}')]) for a in (0.1, 0.2, 0.5)]
+                                    'frequency=0.25}')]) for a in (0.2, 0.5, 1.0)]
     rows += [(f"heartbeat {a} N", [(f'disturbances.components.heart={{kind="tip_sine", amplitude={a}, '
-                                   'frequency=1.2}')]) for a in (0.01, 0.02, 0.05)]
+                                   'frequency=1.2}')]) for a in (0.02, 0.05, 0.1, 0.2)]
     rows += [(f"both forces, q_inf = {q} (final width {2 * q:g} rad)", [*RESP, *HEART2, f"controller.q_inf={q}"])
-             for q in (0.02, 0.05, 0.1)]
+             for q in (0.01, 0.02, 0.05, 0.1)]
     for name, sets in rows:
         sc = paper_case(3).with_overrides([*ROD[:-1], "sim.duration=3.0", "model.rho_l=0.0555", *DRIVE_FILTER,
-                                           "controller.mu_max=20", *NOISE, *sets, *design])
+                                           *NOISE, *sets, *design])
         r = simulate(sc)
         m = r.metrics()
         run = (f"{r.status} | {1e3 * min(m['min_margin_1'], m['min_margin_2']):.3g} | {m['torque_hf_rms_1']:.3g}, "
                f"{m['torque_hf_rms_2']:.3g}") if r.status.completed else f"{r.status} at {m['t_reached']:.3g} s | |"
-        print(f"| {name} | {run} |", flush=True)
+        print(f"| {name} | {sc.flex_design().mu:.3g} | {run} |", flush=True)
 
 
 if __name__ == "__main__":
@@ -122,7 +123,7 @@ if __name__ == "__main__":
     mode.add_argument("--forces", action="store_true")
     mode.add_argument("--bench", action="store_true")
     mode.add_argument("--limits", action="store_true")
-    ap.add_argument("--matched", action="store_true", help="--limits with the modal-matched design model at mu_max = 30")
+    ap.add_argument("--matched", action="store_true", help="--limits with the modal-matched design model")
     args = ap.parse_args()
     if args.limits:
         limits(MATCHED if args.matched else [])
