@@ -1,16 +1,17 @@
 """Measure the tables "The damped rod" of docs/robustness.md: robust_flex on the rod N = 5.
 
-    python docs/scripts/bench_rod.py [--forces | --bench | --limits [--matched]]
+    python docs/scripts/bench_rod.py [--forces | --bench | --limits [--matched] | --calibrate]
 
 Case 2 on the rod of 5 segments per section with its own defaults (disk inertia, Kelvin-Voigt
 damping B_bt = 5e-4 N.m2.s), no sensor filter and no tendon drive, at h = 1e-3 s with one sample
 of delay, 1 s runs: the analysis and the run at the bandwidth the rule sets and at caps
-(controller.mu_max) other than it, with the lumped design model and with the backbone's mass. With
+(controller.mu_max) below it, with the lumped design model and with the backbone's mass. With
 --forces: 3 s runs at the rule's bandwidth with the bench's theta noise, encoder and the tip forces
 one by one. With --bench: the bench robot's rod, with the tendon drive (T_a = 5 ms) and the sensor's
 low-pass (omega_f = 300 rad/s), at the rule's bandwidth, 3 s runs, cases 1-3, N = 5, 10, 20, h = 1e-3
 and 1e-4 s. With --limits: on case 3, the largest respiration and heartbeat force held alone, and the
 tube's final width held under both (--matched: with the modal-matched design model, model.J1, J2).
+With --calibrate: the bench rod's runs against the continuum limit's fraction (its calibration).
 """
 
 from __future__ import annotations
@@ -21,19 +22,21 @@ from crtube.controller import analyze, paper_case, simulate
 
 ROD = ['controller.law="robust_flex"', 'plant.model="rod"', "plant.segments=5", "sim.h=1e-3",
        "disturbances.delay_steps=1", "sim.duration=1.0"]
-ROWS = (("lumped", []), ("backbone's mass", ["model.rho_l=0.0555"]),
-        *((f"backbone's mass, mu_max = {c:g}", ["model.rho_l=0.0555", f"controller.mu_max={c}"]) for c in (75, 30, 20)),
+ROWS = (("lumped", []), *((f"lumped, mu_max = {c:g}", [f"controller.mu_max={c}"]) for c in (75, 40, 30, 20)),
+        ("backbone's mass", ["model.rho_l=0.0555"]), ("backbone's mass, mu_max = 20", ["model.rho_l=0.0555", "controller.mu_max=20"]),
         ("backbone's mass, Tp = Tc = 0.5 s", ["model.rho_l=0.0555", "controller.Tp=0.5", "controller.Tc=0.5"]))
 
 
 def main() -> None:
-    print("| design model | ω_c [1/s] (limit) | ρ | run |")
-    print("|---|---|---|---|")
+    print("| design model | ω_c [1/s] (limit) | ρ | run | min margin [mrad] |")
+    print("|---|---|---|---|---|")
     for name, sets in ROWS:
         sc = paper_case(2).with_overrides([*ROD, *sets])
         d = sc.flex_design()
         r = simulate(sc)
-        run = str(r.status) if r.status.completed else f"{r.status} at {r.metrics()['t_reached']:.3g} s"
+        m = r.metrics()
+        run = (f"{r.status} | {1e3 * min(m['min_margin_1'], m['min_margin_2']):.3g}" if r.status.completed
+               else f"{r.status} at {m['t_reached']:.3g} s |")
         print(f"| {name} | {d.mu:.3g} ({d.limit}) | {analyze(sc).rho:.4g} | {run} |", flush=True)
 
 
@@ -44,8 +47,8 @@ SLOW = ["controller.Tp=0.5", "controller.Tc=0.5"]
 
 
 def forces() -> None:
-    print("| with | run | torque_hf_rms_1 [N·m] |")
-    print("|---|---|---|")
+    print("| with | run | min margin [mrad] | torque_hf_rms_1 [N·m] |")
+    print("|---|---|---|---|")
     for name, sets in (("θ noise and encoder", NOISE), ("and 0.5 N of respiration", NOISE + RESP),
                        ("and 0.1 N of heartbeat", NOISE + HEART), ("0.5 N of respiration alone", RESP),
                        ("θ noise and encoder, Tp = Tc = 0.5 s", NOISE + SLOW),
@@ -54,8 +57,8 @@ def forces() -> None:
         r = simulate(sc)
         m = r.metrics()
         run = str(r.status) if r.status.completed else f"{r.status} at {m['t_reached']:.3g} s"
-        print(f"| {name} | {run} | {m['torque_hf_rms_1']:.2g} |" if r.status.completed else f"| {name} | {run} | |",
-              flush=True)
+        print(f"| {name} | {run} | {1e3 * min(m['min_margin_1'], m['min_margin_2']):.3g} | {m['torque_hf_rms_1']:.2g} |"
+              if r.status.completed else f"| {name} | {run} | | |", flush=True)
 
 
 DRIVE_FILTER = ['drive.model="tendon"', "drive.T_a=5e-3", "sensor.omega_f=300"]
@@ -105,7 +108,7 @@ def limits(design: list[str]) -> None:
                                     'frequency=0.25}')]) for a in (0.2, 0.5, 1.0)]
     rows += [(f"heartbeat {a} N", [(f'disturbances.components.heart={{kind="tip_sine", amplitude={a}, '
                                    'frequency=1.2}')]) for a in (0.02, 0.05, 0.1, 0.2)]
-    rows += [(f"both forces, q_inf = {q} (final width {2 * q:g} rad)", [*RESP, *HEART2, f"controller.q_inf={q}"])
+    rows += [(f"both forces, q_inf = {q} (final width {q:g} rad)", [*RESP, *HEART2, f"controller.q_inf={q}"])
              for q in (0.01, 0.02, 0.05, 0.1)]
     for name, sets in rows:
         sc = paper_case(3).with_overrides([*ROD[:-1], "sim.duration=3.0", "model.rho_l=0.0555", *DRIVE_FILTER,
@@ -117,15 +120,48 @@ def limits(design: list[str]) -> None:
         print(f"| {name} | {sc.flex_design().mu:.3g} | {run} |", flush=True)
 
 
+def calibrate() -> None:
+    """The continuum limit's fraction (robust_flex.CONTINUUM_FRACTION) against what the bench rod
+    holds: for bandwidths from 20 to 48 s^-1, cases 1-3 with theta noise and the encoder, and case 3
+    with 0.2 N of heartbeat beside them, 3 s runs at h = 1e-3 s."""
+    from crtube.controller import robust_flex
+    print("| ω_c [1/s] | fraction | ρ (case 2) | case 1 | case 2 | case 3 | case 3, heartbeat 0.2 N |")
+    print("|---|---|---|---|---|---|---|")
+    per_fraction = robust_flex.CONTINUUM_FRACTION / paper_case(2).with_overrides(
+        [*ROD, "model.rho_l=0.0555", *DRIVE_FILTER]).flex_design().mu
+    default = robust_flex.CONTINUUM_FRACTION
+    try:
+        for wc in (20, 26.4, 30, 35, 40, 48):
+            robust_flex.CONTINUUM_FRACTION = wc * per_fraction
+            cells = []
+            runs = [paper_case(case).with_overrides([*ROD[:-1], "sim.duration=3.0", "model.rho_l=0.0555", *DRIVE_FILTER,
+                                                     *sets])
+                    for case, sets in ((1, NOISE), (2, NOISE), (3, NOISE), (3, NOISE + HEART2))]
+            for sc in runs:
+                r = simulate(sc)
+                m = r.metrics()
+                cells.append(f"{r.status}, {1e3 * min(m['min_margin_1'], m['min_margin_2']):.3g} mrad, "
+                             f"{m['torque_hf_rms_1']:.2g} N·m" if r.status.completed
+                             else f"{r.status} at {m['t_reached']:.3g} s")
+            d = runs[1].flex_design()
+            print(f"| {d.mu:.3g} ({d.limit}) | {robust_flex.CONTINUUM_FRACTION:.3g} | {analyze(runs[1]).rho:.4g} | "
+                  f"{' | '.join(cells)} |", flush=True)
+    finally:
+        robust_flex.CONTINUUM_FRACTION = default
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     mode = ap.add_mutually_exclusive_group()
     mode.add_argument("--forces", action="store_true")
     mode.add_argument("--bench", action="store_true")
     mode.add_argument("--limits", action="store_true")
+    mode.add_argument("--calibrate", action="store_true")
     ap.add_argument("--matched", action="store_true", help="--limits with the modal-matched design model")
     args = ap.parse_args()
     if args.limits:
         limits(MATCHED if args.matched else [])
+    elif args.calibrate:
+        calibrate()
     else:
         (forces if args.forces else bench if args.bench else main)()
