@@ -9,7 +9,9 @@ robot: a delayed, filtered, quantised measurement of theta alone (docs/controlle
 - A predictor: from that estimate, ``delay`` steps of the nominal model (plus d) under the
   torques applied since, to the present sample.
 - The robust law's step on the predicted state, with its own gains mu, gamma from the bandwidth
-  rule (``design``) and no set-valued layer (k_ph = 0), so the feedback stays linear near s = 0.
+  rule (``design``) and no set-valued layer (k_ph = 0), so the feedback stays linear near s = 0,
+  and its own error transformation (``transform``): the logit, continued linearly near the walls,
+  so that a force too big for the tube leaves it with bounded torque (controller.eps_min unused).
 - On a tendon drive (a first-order lag T_a from command to torque), the drive inverted from the
   law's own model of it: mostly (DRIVE_MEAN) the command whose torque averages the law's torque
   over the period, which is what the law's step and its model of the hold assume.
