@@ -9,8 +9,9 @@ of delay, 1 s runs: the analysis and the run at the bandwidth the rule sets and 
 --forces: 3 s runs at the rule's bandwidth with the bench's theta noise, encoder and the tip forces
 one by one. With --bench: the bench robot's rod, with the tendon drive (T_a = 5 ms) and the sensor's
 low-pass (omega_f = 300 rad/s), at the rule's bandwidth, 3 s runs, cases 1-3, N = 5, 10, 20, h = 1e-3
-and 1e-4 s. With --limits: on case 3, the largest respiration and heartbeat force held alone, and the
-tube's final width held under both (--matched: with the modal-matched design model, model.J1, J2).
+and 1e-4 s, and with the actuators limited to the drive's capacity (disturbances.u_max = 5 N.m).
+With --limits: on case 3, the largest respiration and heartbeat force held alone, and the tube's
+final width held under both (--matched: with the modal-matched design model, model.J1, J2).
 With --calibrate: the bench rod's runs against the continuum limit's fraction (its calibration).
 """
 
@@ -92,8 +93,14 @@ def bench() -> None:
     for n in (10, 20):
         _row(f"θ noise and encoder, θ only, N = {n}", 3, [*NOISE, f"plant.segments={n}"])
         _row(f"and both tip forces, N = {n}", 3, [*NOISE, *RESP, *HEART2, f"plant.segments={n}"])
-    _row("θ noise and encoder, θ only, h = 1e-4 s", 3, [*NOISE, "sim.h=1e-4"])
+    for case in (1, 2, 3):
+        _row("θ noise and encoder, θ only, h = 1e-4 s", case, [*NOISE, "sim.h=1e-4"])
     _row("and both tip forces, h = 1e-4 s", 3, [*NOISE, *RESP, *HEART2, "sim.h=1e-4"])
+    # the actuators limited to the drive's capacity d T_max = 0.01 m x 500 N
+    for h in ("1e-3", "1e-4"):
+        for case in (1, 3):
+            _row(f"θ noise and encoder, θ only, h = {h} s, u_max = 5 N·m", case,
+                 [*NOISE, f"sim.h={h}", "disturbances.u_max=5"])
 
 
 # the modal-matched design model (docs/rod-plant.md): its first two modes are the rod's
