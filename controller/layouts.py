@@ -75,6 +75,7 @@ class Param(IntEnum):
     flex_l2 = 39
     flex_l3 = 40
     flex_drive = 41  # the tendon drive's time constant T_a it inverts [s] (0: an ideal torque source)
+    flex_pair = 42   # the largest torque a tendon pair delivers exactly (robust_flex.pair_capacity) [N.m] (0: no limit)
 
 
 class Monitor(IntEnum):

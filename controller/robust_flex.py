@@ -14,7 +14,8 @@ robot: a delayed, filtered, quantised measurement of theta alone (docs/controlle
   so that a force too big for the tube leaves it with bounded torque (controller.eps_min unused).
 - On a tendon drive (a first-order lag T_a from command to torque), the drive inverted from the
   law's own model of it: mostly (DRIVE_MEAN) the command whose torque averages the law's torque
-  over the period, which is what the law's step and its model of the hold assume.
+  over the period, which is what the law's step and its model of the hold assume; and limited to
+  what the tendons deliver (``pair_capacity``), so that model stays true of the drive.
 
 The gains come from ``design`` (Python, when the scenario is resolved), the step from ``control``
 (numba), which every loop calls for this law; its memory is layout FlexMemory after the weights.
@@ -65,6 +66,7 @@ class Design(NamedTuple):
     lag: float            # [s] what the rule counts as the loop's lag
     filter_lag: float     # [s] the sensor filter's part of it, 2 zeta_f/omega_f
     drive_lag: float      # [s] the tendon drive's time constant T_a, which the law inverts (0: none)
+    pair: float           # [N.m] the largest torque difference a tendon pair delivers (0: no limit)
     first_mode: float     # [rad/s] the design model's first mode
     limit: str            # which limit set omega_c: "lag", "sampling", "mode", "continuum" or "cap" (controller.mu_max)
 
@@ -101,7 +103,17 @@ def observer_gains(h: float, lag: float, pole: float) -> tuple[float, float, flo
     return float(gain[0]), float(gain[1]), float(gain[2])
 
 
-def design(h: float, delay: int, filter_lag: float, drive_lag: float, mp: np.ndarray, cap: float = math.inf) -> Design:
+def pair_capacity(d: float, T_max: float, T0: float) -> float:
+    """The largest torque d (T_hi - T_lo) a tendon pair delivers as commanded [N.m]. The drive
+    (fmu/c/bench.c, bench_allocate) pulls T0 +- delta/2 for a tension difference delta, or delta and
+    0 once T0 - delta/2 would go below zero, each clamped to [0, T_max]: the pair delivers delta
+    exactly up to T_max, or with a pretension above T_max/2 only up to 2 (T_max - T0), where the
+    tighter tendon reaches T_max while the other still pulls (beyond, half of delta's growth)."""
+    return d * min(T_max, 2.0 * (T_max - T0))
+
+
+def design(h: float, delay: int, filter_lag: float, drive_lag: float, mp: np.ndarray, cap: float = math.inf,
+           pair: float = 0.0) -> Design:
     """The bandwidth rule: omega_c the smallest of LAG_FRACTION/lag, SAMPLE_FRACTION/h,
     MODE_FACTOR x the design model's first mode, on a design model with the backbone's mass the
     continuum's second mode's limit CONTINUUM_FRACTION CONTINUUM_RATIO first mode/(1 + GAMMA_FACTOR),
@@ -120,8 +132,8 @@ def design(h: float, delay: int, filter_lag: float, drive_lag: float, mp: np.nda
     which = min(limits, key=lambda k: limits[k])
     wc = limits[which]
     pole = min(OBSERVER_FACTOR * wc, 0.3 / h)
-    return Design(wc, GAMMA_FACTOR * wc, pole, observer_gains(h, filter_lag, pole), lag, filter_lag, drive_lag, mode,
-                  which)
+    return Design(wc, GAMMA_FACTOR * wc, pole, observer_gains(h, filter_lag, pole), lag, filter_lag, drive_lag, pair,
+                  mode, which)
 
 
 @hot
@@ -154,6 +166,19 @@ def _beyond(p1, p2, w1, w2):
     then gives no torque, which the loop reports as a divergence."""
     return not (abs(p1) < DIVERGENCE_LIMIT and abs(p2) < DIVERGENCE_LIMIT and abs(w1) < DIVERGENCE_LIMIT
                 and abs(w2) < DIVERGENCE_LIMIT)
+
+
+@hot
+def deliverable(c1, c2, pair):
+    """The joint torques (c1, c2) limited to what the tendons deliver: section 2's pair carries c2,
+    section 1's the difference c1 - c2 (joint 1's torque is both pairs'), each at most ``pair``
+    in size (0: no limit). The drive clamps each pair so; the law, by doing it first, keeps its
+    model of the drive true."""
+    if pair <= 0.0:
+        return c1, c2
+    p1 = min(max(c1 - c2, -pair), pair)
+    p2 = min(max(c2, -pair), pair)
+    return p1 + p2, p2
 
 
 @hot
@@ -269,7 +294,7 @@ def control(cp, mp, h, t, th, om, yr, dyr, ddyr, mem, phi, rates, mon, learn, u_
     u1, u2 = law.saturated(u1, u2, u_max)
     # what the plant gets over the period: u itself, or on the drive the command between the one whose
     # torque averages u over the period and the one whose torque reaches u at its end (the mean and
-    # the drive's model then follow the saturated command)
+    # the drive's model then follow the command as limited to what the tendons deliver)
     c1, c2, m1, m2 = u1, u2, u1, u2
     T_a = cp[Param.flex_drive]
     if T_a > 0.0:
@@ -277,8 +302,9 @@ def control(cp, mp, h, t, th, om, yr, dyr, ddyr, mem, phi, rates, mon, learn, u_
         kappa = T_a / h * (1.0 - beta)  # the period mean's weight on the torque it starts from
         g1, g2 = mem[base + FlexMemory.drive1], mem[base + FlexMemory.drive2]
         lm, le = DRIVE_MEAN / (1.0 - kappa), (1.0 - DRIVE_MEAN) / (1.0 - beta)
-        c1, c2 = law.saturated(lm * (u1 - kappa * g1) + le * (u1 - beta * g1),
-                               lm * (u2 - kappa * g2) + le * (u2 - beta * g2), u_max)
+        c1, c2 = deliverable(lm * (u1 - kappa * g1) + le * (u1 - beta * g1),
+                             lm * (u2 - kappa * g2) + le * (u2 - beta * g2), cp[Param.flex_pair])
+        c1, c2 = law.saturated(c1, c2, u_max)
         m1, m2 = c1 + (g1 - c1) * kappa, c2 + (g2 - c2) * kappa
         if learn:
             mem[base + FlexMemory.drive1] = c1 + (g1 - c1) * beta

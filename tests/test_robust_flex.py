@@ -158,6 +158,45 @@ def test_without_its_model_of_the_drive_the_bench_rod_is_lost(monkeypatch):
     assert min(r.metrics()["min_margin_1"], r.metrics()["min_margin_2"]) < -5e-3
 
 
+def _allocated(d, T_max, T0, delta):
+    """The tension difference the drive's allocation (fmu/c/bench.c, bench_allocate) gives a pair."""
+    hi, lo = T0 + 0.5 * delta, T0 - 0.5 * delta
+    if lo < 0.0:
+        hi, lo = delta, 0.0
+    if hi < 0.0:
+        hi, lo = 0.0, -delta
+    return min(max(hi, 0.0), T_max) - min(max(lo, 0.0), T_max)
+
+
+@pytest.mark.parametrize("T0", [0.0, 10.0, 250.0, 400.0])
+def test_a_tendon_pair_s_capacity_is_where_the_drive_s_allocation_stops_being_exact(T0):
+    from crtube.controller.robust_flex import pair_capacity
+    d, T_max = 0.01, 500.0
+    cap = pair_capacity(d, T_max, T0)
+    for delta in np.linspace(-cap / d, cap / d, 41):
+        assert _allocated(d, T_max, T0, delta) == pytest.approx(delta, abs=1e-9)
+    # just beyond it the pair gives less than asked
+    assert _allocated(d, T_max, T0, 1.01 * cap / d) < 1.01 * cap / d - 1e-6
+
+
+def test_on_the_drive_the_law_commands_no_more_than_the_tendons_deliver():
+    from crtube.controller.robust_flex import deliverable
+    assert deliverable(9.0, 1.0, 5.0) == (6.0, 1.0) and deliverable(-3.0, 7.0, 5.0) == (0.0, 5.0)
+    assert deliverable(30.0, -40.0, 0.0) == (30.0, -40.0)  # an ideal torque source: no limit
+    # at h = 1e-4 s the drive's inversion turns the torque's first step into commands far past the
+    # tendons' d T_max = 5 N.m per pair: they stop at it, joint 1 (both pairs) past 5 N.m
+    sc = paper_case(3).with_overrides([FLEX, 'plant.model="rod"', "plant.segments=5", "model.rho_l=0.0555",
+                                       'drive.model="tendon"', "sensor.omega_f=300", "sim.h=1e-4",
+                                       "disturbances.delay_steps=1", "sim.duration=0.05"])
+    assert sc.flex_design().pair == pytest.approx(5.0)
+    df = simulate(sc).to_pandas()
+    pairs = np.abs(np.column_stack([df["u1"] - df["u2"], df["u2"]]))
+    assert np.max(pairs) == pytest.approx(5.0) and np.max(np.abs(df["u1"])) > 5.5
+    low = sc.with_overrides(["drive.T0=450"])  # a pretension above T_max/2: 2 (T_max - T0) d = 1 N.m
+    assert low.flex_design().pair == pytest.approx(1.0)
+    assert paper_case(3).with_overrides([FLEX]).flex_design().pair == 0.0
+
+
 def _tube_path(t):
     """A tube closing and an error crossing it (and its wall) smoothly: e, b_lo, w and their derivatives."""
     b = (-0.3 + 0.2 * t, 0.2, 0.0)
