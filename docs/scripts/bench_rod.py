@@ -9,7 +9,8 @@ of delay, 1 s runs: the analysis and the run at the bandwidth the rule sets and 
 --forces: 3 s runs at the rule's bandwidth with the bench's theta noise, encoder and the tip forces
 one by one. With --bench: the bench robot's rod, with the tendon drive (T_a = 5 ms) and the sensor's
 low-pass (omega_f = 300 rad/s), at the rule's bandwidth, 3 s runs, cases 1-3, N = 5, 10, 20, h = 1e-3
-and 1e-4 s, and with the actuators limited to the drive's capacity (disturbances.u_max = 5 N.m).
+and 1e-4 s, and at 1e-4 s without the law's limit to the tendons' capacity, and with both joints
+limited by hand to one pair's (disturbances.u_max = 5 N.m).
 With --limits: on case 3, the largest respiration and heartbeat force held alone, and the tube's
 final width held under both (--matched: with the modal-matched design model, model.J1, J2).
 With --calibrate: the bench rod's runs against the continuum limit's fraction (its calibration).
@@ -66,10 +67,17 @@ DRIVE_FILTER = ['drive.model="tendon"', "drive.T_a=5e-3", "sensor.omega_f=300"]
 HEART2 = ['disturbances.components.heart={kind="tip_sine", amplitude=0.2, frequency=1.2}']
 
 
-def _row(name: str, case: int, sets: list[str]) -> None:
+def _row(name: str, case: int, sets: list[str], unlimited: bool = False) -> None:
     sc = paper_case(case).with_overrides([*ROD[:-1], "sim.duration=3.0", "model.rho_l=0.0555", *DRIVE_FILTER, *sets])
-    d = sc.flex_design()
-    r = simulate(sc)
+    from crtube.controller import robust_flex
+    capacity = robust_flex.pair_capacity
+    if unlimited:  # the law's commands not limited to what the tendons deliver
+        robust_flex.pair_capacity = lambda *a: 0.0  # type: ignore[assignment]
+    try:
+        d = sc.flex_design()
+        r = simulate(sc)
+    finally:
+        robust_flex.pair_capacity = capacity
     m = r.metrics()
     if r.status.completed:
         run = (f"{r.status} | {1e3 * min(m['min_margin_1'], m['min_margin_2']):.3g} | "
@@ -96,11 +104,13 @@ def bench() -> None:
     for case in (1, 2, 3):
         _row("θ noise and encoder, θ only, h = 1e-4 s", case, [*NOISE, "sim.h=1e-4"])
     _row("and both tip forces, h = 1e-4 s", 3, [*NOISE, *RESP, *HEART2, "sim.h=1e-4"])
-    # the actuators limited to the drive's capacity d T_max = 0.01 m x 500 N
-    for h in ("1e-3", "1e-4"):
-        for case in (1, 3):
-            _row(f"θ noise and encoder, θ only, h = {h} s, u_max = 5 N·m", case,
-                 [*NOISE, f"sim.h={h}", "disturbances.u_max=5"])
+    # the law's commands limited to the tendons' capacity alone, without it (flex_pair = 0), and
+    # with both joints held to one pair's capacity by hand (disturbances.u_max = d T_max)
+    for case in (2, 3):
+        _row("θ noise and encoder, θ only, h = 1e-4 s, no capacity in the law", case,
+             [*NOISE, "sim.h=1e-4"], unlimited=True)
+        _row("θ noise and encoder, θ only, h = 1e-4 s, u_max = 5 N·m", case,
+             [*NOISE, "sim.h=1e-4", "disturbances.u_max=5"])
 
 
 # the modal-matched design model (docs/rod-plant.md): its first two modes are the rod's
