@@ -76,6 +76,7 @@ class Param(IntEnum):
     flex_l3 = 40
     flex_drive = 41  # the tendon drive's time constant T_a it inverts [s] (0: an ideal torque source)
     flex_pair = 42   # the largest torque a tendon pair delivers exactly (robust_flex.pair_capacity) [N.m] (0: no limit)
+    flex_lag2 = 43   # the sensor filter's second-order term (4 zeta_f^2 - 1)/omega_f^2 [s^2] (robust_flex.filter_terms)
 
 
 class Monitor(IntEnum):

@@ -5,7 +5,9 @@ robot: a delayed, filtered, quantised measurement of theta alone (docs/controlle
   disturbance acceleration beside the nominal model's, on the measurement's own time line: at
   sample k it measures theta(t_(k - delay)), so it steps under the torque held over that period
   (the matching delayed torque) and corrects with the measured angle. The sensor's analogue
-  low-pass enters its output map as the lag it puts on a slow signal, theta_f = theta - tau omega.
+  low-pass enters its output map by its series in the signal's derivatives to the second,
+  theta_f = theta - tau omega + tau2 alpha (alpha the model's acceleration plus d): the lag it puts
+  on a slow signal and how that lag bends while the robot accelerates.
 - A predictor: from that estimate, ``delay`` steps of the nominal model (plus d) under the
   torques applied since, to the present sample.
 - The robust law's step on the predicted state, with its own gains mu, gamma from the bandwidth
@@ -65,6 +67,7 @@ class Design(NamedTuple):
     gains: tuple[float, float, float]  # l1, l2, l3 of the observer's correction
     lag: float            # [s] what the rule counts as the loop's lag
     filter_lag: float     # [s] the sensor filter's part of it, 2 zeta_f/omega_f
+    filter_lag2: float    # [s^2] the filter's second-order term (4 zeta_f^2 - 1)/omega_f^2 (``filter_terms``)
     drive_lag: float      # [s] the tendon drive's time constant T_a, which the law inverts (0: none)
     pair: float           # [N.m] the largest torque difference a tendon pair delivers (0: no limit)
     first_mode: float     # [rad/s] the design model's first mode
@@ -87,12 +90,23 @@ def first_mode(mp: np.ndarray) -> float:
     return float(math.sqrt(max(float(np.min(lam)), 0.0)))
 
 
-def observer_gains(h: float, lag: float, pole: float) -> tuple[float, float, float]:
+def filter_terms(omega_f: float, zeta_f: float) -> tuple[float, float]:
+    """The sensor's low-pass omega_f^2/(s^2 + 2 zeta_f omega_f s + omega_f^2) as 1 - tau s + tau2 s^2
+    + O(s^3) on a signal slow beside omega_f: (tau, tau2) = (2 zeta_f/omega_f, (4 zeta_f^2 - 1)/omega_f^2),
+    (0, 0) without a filter. At zeta_f^2 = 1/2 (the default) the s^3 term, tau (tau^2 - 2/omega_f^2),
+    vanishes, so the two terms are the filter to third order."""
+    if omega_f <= 0.0:
+        return 0.0, 0.0
+    return 2.0 * zeta_f / omega_f, (4.0 * zeta_f * zeta_f - 1.0) / (omega_f * omega_f)
+
+
+def observer_gains(h: float, lag: float, pole: float, lag2: float = 0.0) -> tuple[float, float, float]:
     """(l1, l2, l3) that put the three error eigenvalues of the observer (predict with
-    A = [[1, h, h^2/2], [0, 1, h], [0, 0, 1]], correct by L on y = theta - lag omega) at
-    exp(-pole h). Its characteristic polynomial is affine in L, so four evaluations fix it."""
+    A = [[1, h, h^2/2], [0, 1, h], [0, 0, 1]], correct by L on y = theta - lag omega + lag2 d, the
+    filter's terms with d the part of the acceleration the model does not know) at exp(-pole h).
+    Its characteristic polynomial is affine in L, so four evaluations fix it."""
     a = np.array([[1.0, h, 0.5 * h * h], [0.0, 1.0, h], [0.0, 0.0, 1.0]])
-    c = np.array([[1.0, -lag, 0.0]])
+    c = np.array([[1.0, -lag, lag2]])
 
     def coefficients(gain):
         return np.poly((np.eye(3) - np.asarray(gain).reshape(3, 1) @ c) @ a)[1:]
@@ -113,7 +127,7 @@ def pair_capacity(d: float, T_max: float, T0: float) -> float:
 
 
 def design(h: float, delay: int, filter_lag: float, drive_lag: float, mp: np.ndarray, cap: float = math.inf,
-           pair: float = 0.0) -> Design:
+           pair: float = 0.0, filter_lag2: float = 0.0) -> Design:
     """The bandwidth rule: omega_c the smallest of LAG_FRACTION/lag, SAMPLE_FRACTION/h,
     MODE_FACTOR x the design model's first mode, on a design model with the backbone's mass the
     continuum's second mode's limit CONTINUUM_FRACTION CONTINUUM_RATIO first mode/(1 + GAMMA_FACTOR),
@@ -132,8 +146,8 @@ def design(h: float, delay: int, filter_lag: float, drive_lag: float, mp: np.nda
     which = min(limits, key=lambda k: limits[k])
     wc = limits[which]
     pole = min(OBSERVER_FACTOR * wc, 0.3 / h)
-    return Design(wc, GAMMA_FACTOR * wc, pole, observer_gains(h, filter_lag, pole), lag, filter_lag, drive_lag, pair,
-                  mode, which)
+    return Design(wc, GAMMA_FACTOR * wc, pole, observer_gains(h, filter_lag, pole, filter_lag2), lag, filter_lag,
+                  filter_lag2, drive_lag, pair, mode, which)
 
 
 @hot
@@ -245,7 +259,7 @@ def control(cp, mp, h, t, th, om, yr, dyr, ddyr, mem, phi, rates, mon, learn, u_
     base = Memory.WEIGHTS + 4 * n
     U = base + FlexMemory.U
     delay = int(cp[Param.flex_delay])
-    lag = cp[Param.flex_lag]
+    lag, lag2 = cp[Param.flex_lag], cp[Param.flex_lag2]
     l1, l2, l3 = cp[Param.flex_l1], cp[Param.flex_l2], cp[Param.flex_l3]
     # the observer, one step on the measurement's time line: under the torque held delay + 1 samples ago
     if mem[base + FlexMemory.samples] > 0.0:
@@ -254,6 +268,9 @@ def control(cp, mp, h, t, th, om, yr, dyr, ddyr, mem, phi, rates, mon, learn, u_
         d1, d2 = mem[base + FlexMemory.dist1], mem[base + FlexMemory.dist2]
         p1, p2, w1, w2 = _period(mp, h, p1, p2, w1, w2, mem[U + 2 * delay], mem[U + 2 * delay + 1], d1, d2)
         r1, r2 = th[0] - (p1 - lag * w1), th[1] - (p2 - lag * w2)
+        if lag2 != 0.0:  # the filter's bend while the robot accelerates, under the same held torque
+            x1, x2 = _accel(mp, p1, p2, w1, w2, mem[U + 2 * delay], mem[U + 2 * delay + 1], d1, d2)
+            r1, r2 = r1 - lag2 * x1, r2 - lag2 * x2
         p1, p2 = p1 + l1 * r1, p2 + l1 * r2
         w1, w2 = w1 + l2 * r1, w2 + l2 * r2
         d1, d2 = d1 + l3 * r1, d2 + l3 * r2

@@ -449,14 +449,13 @@ class Scenario:
 
     def flex_design(self) -> robust_flex.Design:
         """robust_flex's gains for this scenario (its bandwidth rule, controller/robust_flex.py)."""
-        omega_f = float(self.sensor["omega_f"])
-        lag = 2.0 * float(self.sensor["zeta_f"]) / omega_f if omega_f > 0 else 0.0
+        lag, lag2 = robust_flex.filter_terms(float(self.sensor["omega_f"]), float(self.sensor["zeta_f"]))
         tendon = self.drive["model"] == "tendon"
         drive_lag = float(self.drive["T_a"]) if tendon else 0.0
         pair = robust_flex.pair_capacity(float(self.drive["d"]), float(self.drive["T_max"]),
                                          float(self.drive["T0"])) if tendon else 0.0
         return robust_flex.design(float(self.sim["h"]), int(self.disturbances["delay_steps"]), lag, drive_lag,
-                                  self.model_vector(), float(self.controller["mu_max"]), pair)
+                                  self.model_vector(), float(self.controller["mu_max"]), pair, lag2)
 
     def warnings(self) -> list[str]:
         """One line for each setting that runs but is known to serve badly (docs/robustness.md)."""
@@ -723,7 +722,7 @@ class Scenario:
             dsg = self.flex_design()
             flex.update(flex_delay=self.disturbances["delay_steps"], flex_lag=dsg.filter_lag, flex_mu=dsg.mu, flex_gamma=dsg.gamma,
                         flex_l1=dsg.gains[0], flex_l2=dsg.gains[1], flex_l3=dsg.gains[2], flex_drive=dsg.drive_lag,
-                        flex_pair=dsg.pair)
+                        flex_pair=dsg.pair, flex_lag2=dsg.filter_lag2)
         values.update(flex)
         return np.array([float(values[p.name]) for p in Param])
 

@@ -42,9 +42,10 @@ def test_the_model_layout_is_the_fmus_parameter_table():
 def test_the_parameter_layout_holds_every_controller_field():
     resolved = {"law", "boundary", "q0_1", "q0_2", "sign_1", "sign_2"}  # fields made from others
     # robust_flex's delay, filter lag, gains and observer, made by its bandwidth rule (docs/controller.md),
-    # and the tendon drive's T_a it inverts and the torque a pair delivers (with drive.model = "tendon", else 0)
+    # the sensor filter's two terms, and the tendon drive's T_a it inverts and the torque a pair
+    # delivers (with drive.model = "tendon", else 0)
     resolved |= {"flex_delay", "flex_lag", "flex_mu", "flex_gamma", "flex_l1", "flex_l2", "flex_l3", "flex_drive",
-                 "flex_pair"}
+                 "flex_pair", "flex_lag2"}
     # params: a plug-in law's own vector; fmu*: the controller FMU's, which keeps its own
     fields = set(scenario.CONTROLLER_DEFAULTS) - {"q0", "params", "fmu", "fmu_map", "fmu_parameters"}
     assert set(Param.__members__) == fields | resolved

@@ -158,6 +158,40 @@ def test_without_its_model_of_the_drive_the_bench_rod_is_lost(monkeypatch):
     assert min(r.metrics()["min_margin_1"], r.metrics()["min_margin_2"]) < -5e-3
 
 
+@pytest.mark.parametrize("zeta", [0.5, 0.7071, 1.0])
+def test_the_filter_s_two_terms_are_its_series_on_a_slow_signal(zeta):
+    from crtube.controller.robust_flex import filter_terms
+    wf = 300.0
+    tau, tau2 = filter_terms(wf, zeta)
+    assert filter_terms(0.0, zeta) == (0.0, 0.0)
+
+    def miss(w):
+        s = 1j * w
+        return abs(wf * wf / (s * s + 2 * zeta * wf * s + wf * wf) - (1 - tau * s + tau2 * s * s))
+    # what is left is the s^3 term (x 8 per halving of w), or at zeta^2 = 1/2, where it vanishes, the s^4 (x 16)
+    ratio = miss(20.0) / miss(10.0)
+    assert ratio == pytest.approx(16.0 if abs(zeta * zeta - 0.5) < 1e-4 else 8.0, rel=0.05)
+
+
+def test_the_filter_s_second_term_holds_case_2_on_the_bench_rod(monkeypatch):
+    # case 2's tube closes in 0.25 s: the error, approaching fast, decelerates as the tube's wall
+    # stops, and the filter's lag bends by tau2 alpha then; the observer's output map carries it
+    from crtube.controller import robust_flex
+    sets = [FLEX, 'plant.model="rod"', "plant.segments=5", "model.rho_l=0.0555", 'drive.model="tendon"',
+            "sensor.omega_f=300", *BENCH[:5], "sim.duration=0.6"]
+    sc = paper_case(2).with_overrides(sets)
+    assert sc.flex_design().filter_lag2 == pytest.approx(1.0 / 300 ** 2, rel=1e-3)
+    r = simulate(sc)
+    assert r.status == "ok"
+    terms = robust_flex.filter_terms
+    monkeypatch.setattr(robust_flex, "filter_terms", lambda *a: (terms(*a)[0], 0.0))
+    first = paper_case(2).with_overrides(sets)
+    assert first.flex_design().filter_lag2 == 0.0
+    lost = simulate(first)
+    assert lost.status == "tube_violated"
+    assert min(lost.metrics()["min_margin_1"], lost.metrics()["min_margin_2"]) < -2e-4
+
+
 def _allocated(d, T_max, T0, delta):
     """The tension difference the drive's allocation (fmu/c/bench.c, bench_allocate) gives a pair."""
     hi, lo = T0 + 0.5 * delta, T0 - 0.5 * delta
