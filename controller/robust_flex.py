@@ -134,7 +134,8 @@ def design(h: float, delay: int, filter_lag: float, drive_lag: float, mp: np.nda
     and ``cap`` (controller.mu_max); gamma and the observer in proportion. The lag
     counts the hold (h/2), the delay and the filter's 2 zeta_f/omega_f: the predictor removes the
     delay only as far as the model is right, and the filter only to first order. The tendon drive
-    adds nothing: the law inverts it on each period's mean (``control``)."""
+    adds nothing: the law inverts it on each period's mean (``control``). ``pair`` (pair_capacity)
+    and ``filter_lag2`` (filter_terms) are carried to the step as they are."""
     lag = h * (0.5 + delay) + filter_lag
     mode = first_mode(mp)
     limits = {"lag": LAG_FRACTION / lag, "sampling": SAMPLE_FRACTION / h, "mode": MODE_FACTOR * mode,

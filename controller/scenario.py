@@ -446,6 +446,10 @@ class Scenario:
         if self.disturbances["delay_steps"] > FLEX_MAX_DELAY:
             raise ValueError(f"disturbances.delay_steps: {self.disturbances['delay_steps']!r} samples; robust_flex "
                              f"predicts over at most {FLEX_MAX_DELAY}")
+        if self.drive["model"] == "tendon" and self.drive["T0"] >= self.drive["T_max"]:
+            raise ValueError(f"drive.T0: {self.drive['T0']!r} N leaves no tension difference the drive gives as "
+                             f"commanded below drive.T_max = {self.drive['T_max']!r} N, and robust_flex limits its "
+                             "command to that")
 
     def flex_design(self) -> robust_flex.Design:
         """robust_flex's gains for this scenario (its bandwidth rule, controller/robust_flex.py)."""

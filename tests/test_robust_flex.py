@@ -58,6 +58,8 @@ def test_what_robust_flex_refuses_names_the_field():
         paper_case(1).with_overrides([FLEX, 'sim.method="continuous"'])
     with pytest.raises(ValueError, match=r"^disturbances\.delay_steps: 9 samples; robust_flex predicts over at most 8"):
         paper_case(1).with_overrides([FLEX, "sim.h=1e-3", "disturbances.delay_steps=9"])
+    with pytest.raises(ValueError, match=r"^drive\.T0: 500 N leaves no tension difference"):
+        paper_case(1).with_overrides([FLEX, 'drive.model="tendon"', "drive.T0=500"])
     from crtube.controller import fmu_native
     with pytest.raises(ValueError, match=r"^controller\.law: the native controller FMU does not hold 'robust_flex'"):
         fmu_native.start_values(paper_case(1).with_overrides([FLEX]))
