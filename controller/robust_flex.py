@@ -5,7 +5,9 @@ robot: a delayed, filtered, quantised measurement of theta alone (docs/controlle
   disturbance acceleration beside the nominal model's, on the measurement's own time line: at
   sample k it measures theta(t_(k - delay)), so it steps under the torque held over that period
   (the matching delayed torque) and corrects with the measured angle. The sensor's analogue
-  low-pass enters its output map as the lag it puts on a slow signal, theta_f = theta - tau omega.
+  low-pass enters its output map by its series in the signal's derivatives to the second,
+  theta_f = theta - tau omega + tau2 alpha (alpha the model's acceleration plus d): the lag it puts
+  on a slow signal and how that lag bends while the robot accelerates.
 - A predictor: from that estimate, ``delay`` steps of the nominal model (plus d) under the
   torques applied since, to the present sample.
 - The robust law's step on the predicted state, with its own gains mu, gamma from the bandwidth
@@ -14,7 +16,8 @@ robot: a delayed, filtered, quantised measurement of theta alone (docs/controlle
   so that a force too big for the tube leaves it with bounded torque (controller.eps_min unused).
 - On a tendon drive (a first-order lag T_a from command to torque), the drive inverted from the
   law's own model of it: mostly (DRIVE_MEAN) the command whose torque averages the law's torque
-  over the period, which is what the law's step and its model of the hold assume.
+  over the period, which is what the law's step and its model of the hold assume; and limited to
+  what the tendons deliver (``pair_capacity``), so that model stays true of the drive.
 
 The gains come from ``design`` (Python, when the scenario is resolved), the step from ``control``
 (numba), which every loop calls for this law; its memory is layout FlexMemory after the weights.
@@ -64,7 +67,9 @@ class Design(NamedTuple):
     gains: tuple[float, float, float]  # l1, l2, l3 of the observer's correction
     lag: float            # [s] what the rule counts as the loop's lag
     filter_lag: float     # [s] the sensor filter's part of it, 2 zeta_f/omega_f
+    filter_lag2: float    # [s^2] the filter's second-order term (4 zeta_f^2 - 1)/omega_f^2 (``filter_terms``)
     drive_lag: float      # [s] the tendon drive's time constant T_a, which the law inverts (0: none)
+    pair: float           # [N.m] the largest torque difference a tendon pair delivers (0: no limit)
     first_mode: float     # [rad/s] the design model's first mode
     limit: str            # which limit set omega_c: "lag", "sampling", "mode", "continuum" or "cap" (controller.mu_max)
 
@@ -85,12 +90,23 @@ def first_mode(mp: np.ndarray) -> float:
     return float(math.sqrt(max(float(np.min(lam)), 0.0)))
 
 
-def observer_gains(h: float, lag: float, pole: float) -> tuple[float, float, float]:
+def filter_terms(omega_f: float, zeta_f: float) -> tuple[float, float]:
+    """The sensor's low-pass omega_f^2/(s^2 + 2 zeta_f omega_f s + omega_f^2) as 1 - tau s + tau2 s^2
+    + O(s^3) on a signal slow beside omega_f: (tau, tau2) = (2 zeta_f/omega_f, (4 zeta_f^2 - 1)/omega_f^2),
+    (0, 0) without a filter. At zeta_f^2 = 1/2 (the default) the s^3 term, tau (tau^2 - 2/omega_f^2),
+    vanishes, so the two terms are the filter to third order."""
+    if omega_f <= 0.0:
+        return 0.0, 0.0
+    return 2.0 * zeta_f / omega_f, (4.0 * zeta_f * zeta_f - 1.0) / (omega_f * omega_f)
+
+
+def observer_gains(h: float, lag: float, pole: float, lag2: float = 0.0) -> tuple[float, float, float]:
     """(l1, l2, l3) that put the three error eigenvalues of the observer (predict with
-    A = [[1, h, h^2/2], [0, 1, h], [0, 0, 1]], correct by L on y = theta - lag omega) at
-    exp(-pole h). Its characteristic polynomial is affine in L, so four evaluations fix it."""
+    A = [[1, h, h^2/2], [0, 1, h], [0, 0, 1]], correct by L on y = theta - lag omega + lag2 d, the
+    filter's terms with d the part of the acceleration the model does not know) at exp(-pole h).
+    Its characteristic polynomial is affine in L, so four evaluations fix it."""
     a = np.array([[1.0, h, 0.5 * h * h], [0.0, 1.0, h], [0.0, 0.0, 1.0]])
-    c = np.array([[1.0, -lag, 0.0]])
+    c = np.array([[1.0, -lag, lag2]])
 
     def coefficients(gain):
         return np.poly((np.eye(3) - np.asarray(gain).reshape(3, 1) @ c) @ a)[1:]
@@ -101,14 +117,25 @@ def observer_gains(h: float, lag: float, pole: float) -> tuple[float, float, flo
     return float(gain[0]), float(gain[1]), float(gain[2])
 
 
-def design(h: float, delay: int, filter_lag: float, drive_lag: float, mp: np.ndarray, cap: float = math.inf) -> Design:
+def pair_capacity(d: float, T_max: float, T0: float) -> float:
+    """The largest torque d (T_hi - T_lo) a tendon pair delivers as commanded [N.m]. The drive
+    (fmu/c/bench.c, bench_allocate) pulls T0 +- delta/2 for a tension difference delta, or delta and
+    0 once T0 - delta/2 would go below zero, each clamped to [0, T_max]: the pair delivers delta
+    exactly up to T_max, or with a pretension above T_max/2 only up to 2 (T_max - T0), where the
+    tighter tendon reaches T_max while the other still pulls (beyond, half of delta's growth)."""
+    return d * min(T_max, 2.0 * (T_max - T0))
+
+
+def design(h: float, delay: int, filter_lag: float, drive_lag: float, mp: np.ndarray, cap: float = math.inf,
+           pair: float = 0.0, filter_lag2: float = 0.0) -> Design:
     """The bandwidth rule: omega_c the smallest of LAG_FRACTION/lag, SAMPLE_FRACTION/h,
     MODE_FACTOR x the design model's first mode, on a design model with the backbone's mass the
     continuum's second mode's limit CONTINUUM_FRACTION CONTINUUM_RATIO first mode/(1 + GAMMA_FACTOR),
     and ``cap`` (controller.mu_max); gamma and the observer in proportion. The lag
     counts the hold (h/2), the delay and the filter's 2 zeta_f/omega_f: the predictor removes the
     delay only as far as the model is right, and the filter only to first order. The tendon drive
-    adds nothing: the law inverts it on each period's mean (``control``)."""
+    adds nothing: the law inverts it on each period's mean (``control``). ``pair`` (pair_capacity)
+    and ``filter_lag2`` (filter_terms) are carried to the step as they are."""
     lag = h * (0.5 + delay) + filter_lag
     mode = first_mode(mp)
     limits = {"lag": LAG_FRACTION / lag, "sampling": SAMPLE_FRACTION / h, "mode": MODE_FACTOR * mode,
@@ -120,8 +147,8 @@ def design(h: float, delay: int, filter_lag: float, drive_lag: float, mp: np.nda
     which = min(limits, key=lambda k: limits[k])
     wc = limits[which]
     pole = min(OBSERVER_FACTOR * wc, 0.3 / h)
-    return Design(wc, GAMMA_FACTOR * wc, pole, observer_gains(h, filter_lag, pole), lag, filter_lag, drive_lag, mode,
-                  which)
+    return Design(wc, GAMMA_FACTOR * wc, pole, observer_gains(h, filter_lag, pole, filter_lag2), lag, filter_lag,
+                  filter_lag2, drive_lag, pair, mode, which)
 
 
 @hot
@@ -154,6 +181,19 @@ def _beyond(p1, p2, w1, w2):
     then gives no torque, which the loop reports as a divergence."""
     return not (abs(p1) < DIVERGENCE_LIMIT and abs(p2) < DIVERGENCE_LIMIT and abs(w1) < DIVERGENCE_LIMIT
                 and abs(w2) < DIVERGENCE_LIMIT)
+
+
+@hot
+def deliverable(c1, c2, pair):
+    """The joint torques (c1, c2) limited to what the tendons deliver: section 2's pair carries c2,
+    section 1's the difference c1 - c2 (joint 1's torque is both pairs'), each at most ``pair``
+    in size (0: no limit). The drive clamps each pair so; the law, by doing it first, keeps its
+    model of the drive true."""
+    if pair <= 0.0:
+        return c1, c2
+    p1 = min(max(c1 - c2, -pair), pair)
+    p2 = min(max(c2, -pair), pair)
+    return p1 + p2, p2
 
 
 @hot
@@ -220,7 +260,7 @@ def control(cp, mp, h, t, th, om, yr, dyr, ddyr, mem, phi, rates, mon, learn, u_
     base = Memory.WEIGHTS + 4 * n
     U = base + FlexMemory.U
     delay = int(cp[Param.flex_delay])
-    lag = cp[Param.flex_lag]
+    lag, lag2 = cp[Param.flex_lag], cp[Param.flex_lag2]
     l1, l2, l3 = cp[Param.flex_l1], cp[Param.flex_l2], cp[Param.flex_l3]
     # the observer, one step on the measurement's time line: under the torque held delay + 1 samples ago
     if mem[base + FlexMemory.samples] > 0.0:
@@ -229,6 +269,9 @@ def control(cp, mp, h, t, th, om, yr, dyr, ddyr, mem, phi, rates, mon, learn, u_
         d1, d2 = mem[base + FlexMemory.dist1], mem[base + FlexMemory.dist2]
         p1, p2, w1, w2 = _period(mp, h, p1, p2, w1, w2, mem[U + 2 * delay], mem[U + 2 * delay + 1], d1, d2)
         r1, r2 = th[0] - (p1 - lag * w1), th[1] - (p2 - lag * w2)
+        if lag2 != 0.0:  # the filter's bend while the robot accelerates, under the same held torque
+            x1, x2 = _accel(mp, p1, p2, w1, w2, mem[U + 2 * delay], mem[U + 2 * delay + 1], d1, d2)
+            r1, r2 = r1 - lag2 * x1, r2 - lag2 * x2
         p1, p2 = p1 + l1 * r1, p2 + l1 * r2
         w1, w2 = w1 + l2 * r1, w2 + l2 * r2
         d1, d2 = d1 + l3 * r1, d2 + l3 * r2
@@ -269,7 +312,7 @@ def control(cp, mp, h, t, th, om, yr, dyr, ddyr, mem, phi, rates, mon, learn, u_
     u1, u2 = law.saturated(u1, u2, u_max)
     # what the plant gets over the period: u itself, or on the drive the command between the one whose
     # torque averages u over the period and the one whose torque reaches u at its end (the mean and
-    # the drive's model then follow the saturated command)
+    # the drive's model then follow the command as limited to what the tendons deliver)
     c1, c2, m1, m2 = u1, u2, u1, u2
     T_a = cp[Param.flex_drive]
     if T_a > 0.0:
@@ -277,8 +320,9 @@ def control(cp, mp, h, t, th, om, yr, dyr, ddyr, mem, phi, rates, mon, learn, u_
         kappa = T_a / h * (1.0 - beta)  # the period mean's weight on the torque it starts from
         g1, g2 = mem[base + FlexMemory.drive1], mem[base + FlexMemory.drive2]
         lm, le = DRIVE_MEAN / (1.0 - kappa), (1.0 - DRIVE_MEAN) / (1.0 - beta)
-        c1, c2 = law.saturated(lm * (u1 - kappa * g1) + le * (u1 - beta * g1),
-                               lm * (u2 - kappa * g2) + le * (u2 - beta * g2), u_max)
+        c1, c2 = deliverable(lm * (u1 - kappa * g1) + le * (u1 - beta * g1),
+                             lm * (u2 - kappa * g2) + le * (u2 - beta * g2), cp[Param.flex_pair])
+        c1, c2 = law.saturated(c1, c2, u_max)
         m1, m2 = c1 + (g1 - c1) * kappa, c2 + (g2 - c2) * kappa
         if learn:
             mem[base + FlexMemory.drive1] = c1 + (g1 - c1) * beta

@@ -58,6 +58,8 @@ def test_what_robust_flex_refuses_names_the_field():
         paper_case(1).with_overrides([FLEX, 'sim.method="continuous"'])
     with pytest.raises(ValueError, match=r"^disturbances\.delay_steps: 9 samples; robust_flex predicts over at most 8"):
         paper_case(1).with_overrides([FLEX, "sim.h=1e-3", "disturbances.delay_steps=9"])
+    with pytest.raises(ValueError, match=r"^drive\.T0: 500 N leaves no tension difference"):
+        paper_case(1).with_overrides([FLEX, 'drive.model="tendon"', "drive.T0=500"])
     from crtube.controller import fmu_native
     with pytest.raises(ValueError, match=r"^controller\.law: the native controller FMU does not hold 'robust_flex'"):
         fmu_native.start_values(paper_case(1).with_overrides([FLEX]))
@@ -156,6 +158,79 @@ def test_without_its_model_of_the_drive_the_bench_rod_is_lost(monkeypatch):
     # clamped at the wall (law.transform), it diverged there
     assert sc.flex_design().drive_lag == 0.0 and r.status == "tube_violated"
     assert min(r.metrics()["min_margin_1"], r.metrics()["min_margin_2"]) < -5e-3
+
+
+@pytest.mark.parametrize("zeta", [0.5, 0.7071, 1.0])
+def test_the_filter_s_two_terms_are_its_series_on_a_slow_signal(zeta):
+    from crtube.controller.robust_flex import filter_terms
+    wf = 300.0
+    tau, tau2 = filter_terms(wf, zeta)
+    assert filter_terms(0.0, zeta) == (0.0, 0.0)
+
+    def miss(w):
+        s = 1j * w
+        return abs(wf * wf / (s * s + 2 * zeta * wf * s + wf * wf) - (1 - tau * s + tau2 * s * s))
+    # what is left is the s^3 term (x 8 per halving of w), or at zeta^2 = 1/2, where it vanishes, the s^4 (x 16)
+    ratio = miss(20.0) / miss(10.0)
+    assert ratio == pytest.approx(16.0 if abs(zeta * zeta - 0.5) < 1e-4 else 8.0, rel=0.05)
+
+
+def test_the_filter_s_second_term_holds_case_2_on_the_bench_rod(monkeypatch):
+    # case 2's tube closes in 0.25 s: the error, approaching fast, decelerates as the tube's wall
+    # stops, and the filter's lag bends by tau2 alpha then; the observer's output map carries it
+    from crtube.controller import robust_flex
+    sets = [FLEX, 'plant.model="rod"', "plant.segments=5", "model.rho_l=0.0555", 'drive.model="tendon"',
+            "sensor.omega_f=300", *BENCH[:5], "sim.duration=0.6"]
+    sc = paper_case(2).with_overrides(sets)
+    assert sc.flex_design().filter_lag2 == pytest.approx(1.0 / 300 ** 2, rel=1e-3)
+    r = simulate(sc)
+    assert r.status == "ok"
+    terms = robust_flex.filter_terms
+    monkeypatch.setattr(robust_flex, "filter_terms", lambda *a: (terms(*a)[0], 0.0))
+    first = paper_case(2).with_overrides(sets)
+    assert first.flex_design().filter_lag2 == 0.0
+    lost = simulate(first)
+    assert lost.status == "tube_violated"
+    assert min(lost.metrics()["min_margin_1"], lost.metrics()["min_margin_2"]) < -2e-4
+
+
+def _allocated(d, T_max, T0, delta):
+    """The tension difference the drive's allocation (fmu/c/bench.c, bench_allocate) gives a pair."""
+    hi, lo = T0 + 0.5 * delta, T0 - 0.5 * delta
+    if lo < 0.0:
+        hi, lo = delta, 0.0
+    if hi < 0.0:
+        hi, lo = 0.0, -delta
+    return min(max(hi, 0.0), T_max) - min(max(lo, 0.0), T_max)
+
+
+@pytest.mark.parametrize("T0", [0.0, 10.0, 250.0, 400.0])
+def test_a_tendon_pair_s_capacity_is_where_the_drive_s_allocation_stops_being_exact(T0):
+    from crtube.controller.robust_flex import pair_capacity
+    d, T_max = 0.01, 500.0
+    cap = pair_capacity(d, T_max, T0)
+    for delta in np.linspace(-cap / d, cap / d, 41):
+        assert _allocated(d, T_max, T0, delta) == pytest.approx(delta, abs=1e-9)
+    # just beyond it the pair gives less than asked
+    assert _allocated(d, T_max, T0, 1.01 * cap / d) < 1.01 * cap / d - 1e-6
+
+
+def test_on_the_drive_the_law_commands_no_more_than_the_tendons_deliver():
+    from crtube.controller.robust_flex import deliverable
+    assert deliverable(9.0, 1.0, 5.0) == (6.0, 1.0) and deliverable(-3.0, 7.0, 5.0) == (0.0, 5.0)
+    assert deliverable(30.0, -40.0, 0.0) == (30.0, -40.0)  # an ideal torque source: no limit
+    # at h = 1e-4 s the drive's inversion turns the torque's first step into commands far past the
+    # tendons' d T_max = 5 N.m per pair: they stop at it, joint 1 (both pairs) past 5 N.m
+    sc = paper_case(3).with_overrides([FLEX, 'plant.model="rod"', "plant.segments=5", "model.rho_l=0.0555",
+                                       'drive.model="tendon"', "sensor.omega_f=300", "sim.h=1e-4",
+                                       "disturbances.delay_steps=1", "sim.duration=0.05"])
+    assert sc.flex_design().pair == pytest.approx(5.0)
+    df = simulate(sc).to_pandas()
+    pairs = np.abs(np.column_stack([df["u1"] - df["u2"], df["u2"]]))
+    assert np.max(pairs) == pytest.approx(5.0) and np.max(np.abs(df["u1"])) > 5.5
+    low = sc.with_overrides(["drive.T0=450"])  # a pretension above T_max/2: 2 (T_max - T0) d = 1 N.m
+    assert low.flex_design().pair == pytest.approx(1.0)
+    assert paper_case(3).with_overrides([FLEX]).flex_design().pair == 0.0
 
 
 def _tube_path(t):
