@@ -8,7 +8,8 @@ What is drawn how (docs/report.md):
   more, the axes of a heat map;
 - a categorical axis (text, booleans, a whole table, a list, JSON) is the colour of lines or bars,
   the groups of bars, or panels; the zipped axes together are one categorical axis, its levels
-  the zip's labels; a campaign that holds runs of several builds gets a ``build`` axis;
+  the zip's labels (a zip that gives each row its own law is the ``controller.law`` axis); a campaign
+  that holds runs of several builds gets a ``build`` axis;
 - a run that did not complete (diverged, failed, timeout) never enters a mean: each cell counts
   such runs and the figure marks them ("2 diverged").
 

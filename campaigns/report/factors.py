@@ -198,7 +198,12 @@ def read_factors(runs: pd.DataFrame, w: pd.DataFrame, axes: Axes, units: dict[st
             w[key] = made
         levels = _ordered(w[key], order)
         details = dict(zip(w[key], made, strict=True)) if axes.zip_labels else {}
-        if len(levels) > 1:
+        if _one_law_a_row(runs, axes.zip, w[key]):
+            # each zip row is one law with the settings it runs on: the law axis, its settings the levels' details
+            w[key] = runs["controller.law"].astype(str)
+            found.append(Factor(key, "controller.law", "controller.law", False, _ordered(w[key], order), zcols,
+                                details=dict(zip(w[key], made, strict=True))))
+        elif len(levels) > 1:
             found.append(Factor(key, "zip", ", ".join(axes.zip) + " (zipped)", False, levels, zcols,
                                 details=details))
     builds = [c for c in ("code_checksum", "fmu_checksum") if c in runs.columns]
@@ -211,6 +216,15 @@ def read_factors(runs: pd.DataFrame, w: pd.DataFrame, axes: Axes, units: dict[st
     for f, s in zip(found, shorts, strict=True):
         f.short = s if shorts.count(s) == 1 else f.name
     return found, replicates
+
+
+def _one_law_a_row(runs: pd.DataFrame, zipped: list[str], rows: pd.Series) -> bool:
+    """Whether the zip sets controller.law, a different law in each of its (several) rows."""
+    if "controller.law" not in zipped or "controller.law" not in runs.columns:
+        return False
+    pairs = pd.DataFrame({"row": rows.to_numpy(), "law": runs["controller.law"].astype(str).to_numpy()})
+    pairs = pairs.drop_duplicates()
+    return len(pairs) > 1 and pairs["row"].is_unique and pairs["law"].is_unique
 
 
 def describe_run(r: pd.Series, factors: list[Factor], skip: tuple[str, ...] = ()) -> str:

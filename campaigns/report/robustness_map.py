@@ -1,5 +1,6 @@
 """Robustness maps: the signed tube margin per (law, h) over one or two swept numeric axes, and,
-over a sine torque's frequency and amplitude, the largest amplitude each law holds beside the
+over an amplitude (one, or several scaled together), the largest amplitude held in each cell of
+the other axes, with the torque's quality there; over a sine torque's frequency beside the
 paper's law's predicted capacity (``crtube.controller.capacity``)."""
 
 from __future__ import annotations
@@ -191,59 +192,103 @@ def _map_figure(folder: Path, w: pd.DataFrame, panels: list[Factor], x: Factor, 
 
 
 # torque quality beside the largest amplitude held (the larger of the two joints')
-TORQUE_QUALITY = ("torque_hf_rms", "torque_step_max")
+TORQUE_QUALITY = ("torque_hf_rms", "torque_step_max", "torque_tv")
 
 
-def amplitude_held(w: pd.DataFrame, panels: list[Factor], x: Factor, y: Factor) -> pd.DataFrame:
-    """Per (law, h, frequency): the largest amplitude held (status ok at it and at every smaller one)
-    and the first amplitude that is not held, with its status."""
+def _amplitude_axis(w: pd.DataFrame, factors: list[Factor]) -> tuple[Factor, Factor, dict[str, str]] | None:
+    """The one axis that sweeps an amplitude: a numeric ``*.amplitude`` axis, or a categorical one
+    (a table of components, a zip) whose values that vary are all amplitudes scaled together, which
+    their order on every one of them shows. Returns (the axis, the numeric factor that orders its
+    levels, {column: its short name} of the amplitudes a linked axis sets); None without one."""
+    found: list[tuple[Factor, Factor, dict[str, str]]] = []
+    for f in factors:
+        if f.numeric and f.name.endswith(".amplitude"):
+            found.append((f, f, {}))
+            continue
+        cols = f.source
+        if f.numeric or not cols or not all(c.endswith(".amplitude") and c in w.columns for c in cols):
+            continue
+        values = w[cols].apply(pd.to_numeric, errors="coerce")
+        rows = values.assign(level=w[f.key]).dropna().drop_duplicates()
+        if not rows["level"].is_unique or len(rows) != len(f.levels):
+            continue
+        # scaled together: ordered by one amplitude, every other one rises with it
+        rows = rows.sort_values(cols[0])
+        if not all(rows[c].is_monotonic_increasing for c in cols):
+            continue
+        key = f"{f.key}__amplitude"
+        w[key] = values[cols[0]].astype(float)
+        order = Factor(key, f.name, f.title, True, rows[cols[0]].astype(float).tolist(), cols, short=f.short)
+        found.append((f, order, {c: ".".join(c.split(".")[-2:]) for c in cols}))
+    return found[0] if len(found) == 1 else None
+
+
+def amplitude_held(w: pd.DataFrame, keys: list[Factor], y: Factor, linked: dict[str, str] | None = None) -> pd.DataFrame:
+    """Per cell of the ``keys`` axes: the largest amplitude held (status ok at it and at every
+    smaller one) and the first amplitude that is not held, with its status. ``linked``: the
+    amplitudes an axis scales together (column: short name), each given its own columns."""
     rows = []
-    keys = [f.key for f in panels] + [x.key]
-    for key, d in w.groupby(keys, sort=True):
+    linked = linked or {}
+    for key, d in w.groupby([f.key for f in keys], sort=True):
         key = key if isinstance(key, tuple) else (key,)
         d = d.sort_values(y.key)
         held, first, why, quality = math.nan, math.nan, "", {}
+        at_held: dict = {f"largest_held_{n}": math.nan for n in linked.values()}
+        at_first: dict = {f"first_not_held_{n}": math.nan for n in linked.values()}
         for a, c in d.groupby(y.key, sort=True):
             if (c["status"] == "ok").all():
                 held = a
+                at_held = {f"largest_held_{n}": float(c[col].iloc[0]) for col, n in linked.items()}
                 # how the torque looks at the largest amplitude held: a hold with 1 N.m of jitter is not a clean one
                 quality = {m: float(c[[f"{m}_1", f"{m}_2"]].max(axis=1).max()) for m in TORQUE_QUALITY
                            if {f"{m}_1", f"{m}_2"} <= set(c.columns)}
                 continue
             first, why = a, ", ".join(sorted(set(c["status"])))
+            at_first = {f"first_not_held_{n}": float(c[col].iloc[0]) for col, n in linked.items()}
             break
         rho = float(d["small_signal_rho"].max()) if "small_signal_rho" in d.columns else math.nan
-        rows.append({**{f.name: v for f, v in zip([*panels, x], key, strict=True)},
-                     "largest_amplitude_held": held, "first_not_held": first, "first_not_held_status": why,
+        amplitudes = {**at_held, **at_first} if linked else {"largest_amplitude_held": held, "first_not_held": first}
+        rows.append({**{f.name: v for f, v in zip(keys, key, strict=True)}, **amplitudes,
+                     "first_not_held_status": why,
                      **{f"{m}_at_held": quality.get(m, math.nan) for m in TORQUE_QUALITY}, "small_signal_rho": rho})
     return pd.DataFrame(rows)
 
 
 def robustness(folder: Path, w: pd.DataFrame, factors: list[Factor]) -> tuple[list[Plot], list[tuple]]:
-    """When the campaign is a robustness map: the map and, over an amplitude against another axis
-    (a sine torque's frequency, the delay), the table of the largest amplitude held (also amplitude_held.csv) as (heading,
-    text, table) for the page; nothing otherwise."""
-    found = _map_axes(factors)
-    if found is None or not {"min_margin_1", "min_margin_2"} <= set(w.columns):
+    """The map, when the campaign is a robustness map (sim.h and one or two numeric axes); and,
+    when one axis sweeps an amplitude, the table of the largest amplitude held per cell of every
+    other axis (also amplitude_held.csv), as (heading, text, table) for the page; nothing otherwise."""
+    if not {"min_margin_1", "min_margin_2"} <= set(w.columns):
         return [], []
-    panels, x, y = found
-    plots = [_map_figure(folder, w, panels, x, y)]
-    if y is None or not y.name.endswith(".amplitude"):
+    found = _map_axes(factors)
+    plots = [_map_figure(folder, w, *found)] if found is not None else []
+    amplitude: tuple[Factor, Factor, dict[str, str]] | None = None
+    if found is not None and found[2] is not None and found[2].name.endswith(".amplitude"):
+        amplitude = found[2], found[2], {}
+    else:
+        amplitude = _amplitude_axis(w, factors)
+    if amplitude is None:
         return plots, []
-    held = amplitude_held(w, panels, x, y)
-    if "controller.law" in held.columns and x.name.endswith(".frequency"):
-        law_f = next(f for f in panels if f.name == "controller.law")
+    axis, y, linked = amplitude
+    # the law and h first, as the map's panels
+    keys = sorted((f for f in factors if f is not axis), key=lambda f: f.name not in MAP_PANELS)
+    held = amplitude_held(w, keys, y, linked)
+    x = found[1] if found is not None else None
+    if "controller.law" in held.columns and x is not None and x.name.endswith(".frequency"):
+        law_f = next(f for f in factors if f.name == "controller.law")
         ref = _resolved_row(w, law_f, "proposed") if "proposed" in law_f.levels else None
         held["capacity_proposed"] = [
             float(capacity_torque(ref, r[x.name])) if ref is not None and r["controller.law"] == "proposed"
             else math.nan for _, r in held.iterrows()]
     with replacing(folder / "amplitude_held.csv") as tmp:
         held.to_csv(tmp, index=False)
+    what = (f"the amplitudes {', '.join(linked.values())} scaled together (largest_held_* and first_not_held_*: "
+            "each one's value there)" if linked else f"the largest {y.short}")
     return plots, [("Largest amplitude held",
-                    (f"Per (law, h, {x.short}): the largest {y.short} at which the run, and every "
-                     "run at a smaller one, stays in the tube (status ok), and the first that does not; "
-                     "over a frequency, capacity_proposed is the paper's law's predicted limit (the dashed line "
-                     "of the map); "
-                     "torque_hf_rms_at_held and torque_step_max_at_held [N·m] the torque's jitter there (the "
-                     "larger joint's), small_signal_rho the analysis' spectral radius (the largest of the "
-                     "cell's runs). Also in amplitude_held.csv."), held)]
+                    (f"Per cell of the other axes ({', '.join(f.short or f.name for f in keys)}): {what} at which "
+                     "the run, and every run at a smaller one, stays in the tube (status ok), and the first that does "
+                     "not; over a frequency, capacity_proposed is the paper's law's predicted limit (the dashed line "
+                     "of the map); torque_hf_rms_at_held, torque_step_max_at_held and torque_tv_at_held [N·m] the "
+                     "torque's jitter, largest step and total variation there (the larger joint's), small_signal_rho "
+                     "the analysis' spectral radius (the largest of the cell's runs). Also in amplitude_held.csv."),
+                    held)]
