@@ -82,23 +82,29 @@ COMP = "disturbances.components"
 
 
 def test_forces_scaled_together_give_the_largest_held_per_cell_of_every_other_axis(tmp_path):
-    """A table axis of two tip forces scaled together (bench_rod.toml) is one amplitude axis; a
-    zip that gives each row its own law is the law axis. Per (law, N): the largest scale held is
-    the last ok before the first run that is not, each force's value there, the torque beside it."""
+    """A table axis of two tip forces scaled together (bench_rod.toml) is one amplitude axis, its
+    levels the same for refused runs (whose rows lack the defaults); a zip that gives each row its
+    own law is the law axis. Per (law, N): the largest scale held is the last ok before the first
+    run that is not, each force's value there, the torque beside it."""
     from crtube.campaigns.report import robustness_map
     from crtube.campaigns.report.factors import Axes, read_factors
     laws, scales = ["proposed", "robust_flex"], [0.0, 0.1, 1.0]
     status = {("proposed", 5): ["ok", "diverged", "diverged"], ("robust_flex", 5): ["ok", "ok", "diverged"],
-              ("proposed", 10): ["diverged", "diverged", "diverged"], ("robust_flex", 10): ["ok", "ok", "ok"]}
+              ("proposed", 10): ["refused"] * 3, ("robust_flex", 10): ["ok", "ok", "ok"]}
     rows = [{"controller.law": law, "sensor.rates": "estimated" if law == "robust_flex" else "measured",
              "zip": law, "plant.segments": n, f"{COMP}.resp.amplitude": 0.5 * s, f"{COMP}.heart.amplitude": 0.2 * s,
              f"{COMP}.resp.kind": "tip_sine", f"{COMP}.heart.kind": "tip_sine", "status": status[law, n][k],
+             # a refused run's tables as given: no default phase
+             f"{COMP}.resp.phase": np.nan if status[law, n][k] == "refused" else 0.0,
              "min_margin_1": 1e-3, "min_margin_2": 1e-3, "small_signal_rho": 0.99 if law == "robust_flex" else 3.0,
              **{f"{m}_{j}": (k + 1) * j * (0.01 if m == "torque_hf_rms" else 1.0)
                 for m in robustness_map.TORQUE_QUALITY for j in (1, 2)}}
             for law in laws for n in (5, 10) for k, s in enumerate(scales)]
     runs = pd.DataFrame(rows)
     runs["index"] = range(len(runs))
+    # as report() gives it: the prediction of every run, the metric of the completed ones only
+    runs[robustness_map.PREDICTED_RHO] = runs["small_signal_rho"]
+    runs["small_signal_rho"] = runs["small_signal_rho"].where(runs["status"] == "ok")
     w = runs.copy()
     factors, _ = read_factors(runs, w, Axes(["plant.segments", COMP], ["controller.law", "sensor.rates"], laws,
                                             set()), {})
@@ -112,10 +118,14 @@ def test_forces_scaled_together_give_the_largest_held_per_cell_of_every_other_ax
     assert held.loc[("robust_flex", 5), ["largest_held_resp.amplitude", "largest_held_heart.amplitude"]].tolist() \
         == pytest.approx([0.05, 0.02])
     assert held.loc[("robust_flex", 5), "first_not_held_status"] == "diverged"
-    assert np.isnan(held.loc[("proposed", 10), "largest_held_resp.amplitude"])      # lost without any force
+    comp = next(f for f in factors if f.name == COMP)
+    assert len(comp.levels) == 3 and all("phase" not in v for v in comp.levels), comp.levels
+    assert np.isnan(held.loc[("proposed", 10), "largest_held_resp.amplitude"])
+    assert held.loc[("proposed", 10), "first_not_held_status"] == "refused"
     assert held.loc[("robust_flex", 10), "largest_held_resp.amplitude"] == 0.5      # every scale held
     assert np.isnan(held.loc[("robust_flex", 10), "first_not_held_resp.amplitude"])
     # the larger joint's torque at the largest scale held (the k-th scale's value is (k + 1) x joint)
     assert held.loc[("robust_flex", 5), ["torque_hf_rms_at_held", "torque_step_max_at_held",
                                          "torque_tv_at_held"]].tolist() == pytest.approx([0.04, 4.0, 4.0])
     assert held.loc[("robust_flex", 5), "small_signal_rho"] == 0.99
+    assert held.loc[("proposed", 5), "small_signal_rho"] == 3.0        # a diverged run's prediction too

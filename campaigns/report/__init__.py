@@ -159,6 +159,10 @@ def report(out: str | Path, *, metrics=None, overlay=(), compare: Sequence[str] 
     runs["__valid"] = valid.fillna(False).astype(bool).to_numpy()
     first = runs["t_first_violation"] if "t_first_violation" in runs.columns else pd.Series(math.nan, runs.index)
     runs["__t_first_violation"] = pd.to_numeric(first, errors="coerce")  # a diverged run's too
+    # the analysis' prediction, made before the run: a diverged run has one, which the table of the
+    # largest amplitude held shows (the figures and the summary keep to completed runs)
+    rho = runs["small_signal_rho"] if "small_signal_rho" in runs.columns else pd.Series(math.nan, runs.index)
+    runs[robustness_map.PREDICTED_RHO] = pd.to_numeric(rho, errors="coerce")
     for m in metric_cols:    # a run that did not complete has no metric, whatever an older runner wrote
         runs[m] = pd.to_numeric(runs[m], errors="coerce").astype(float).where(runs["__valid"])
     w = runs.copy()

@@ -87,6 +87,18 @@ def varying(runs: pd.DataFrame, axis: str) -> list[str]:
     return [c for c in columns(runs, axis) if runs[c].nunique(dropna=False) > 1]
 
 
+def _axis_columns(runs: pd.DataFrame, axis: str) -> list[str]:
+    """The columns that vary along an axis. A refused run's row holds its tables as given, without
+    the defaults a resolved one carries: a field of a table axis varies only if it does among the
+    resolved runs, or a refused cell would be a level of its own."""
+    cols = varying(runs, axis)
+    refused = runs["status"] == "refused" if "status" in runs.columns else pd.Series(False, index=runs.index)
+    if cols == [axis] or not refused.any() or refused.all():
+        return cols
+    resolved = set(varying(runs[~refused], axis))
+    return [c for c in cols if c in resolved] or cols
+
+
 def _is_number(s: pd.Series) -> bool:
     return pd.api.types.is_numeric_dtype(s) and not pd.api.types.is_bool_dtype(s)
 
@@ -169,7 +181,7 @@ def read_factors(runs: pd.DataFrame, w: pd.DataFrame, axes: Axes, units: dict[st
     replicates = []
     order = runs["index"] if "index" in runs.columns else pd.Series(np.arange(len(runs)), index=runs.index)
     for a in axes.grid:
-        cols = varying(runs, a)
+        cols = _axis_columns(runs, a)
         if not cols:
             continue
         if a in REPLICATE_AXES or a in axes.random:
@@ -184,11 +196,12 @@ def read_factors(runs: pd.DataFrame, w: pd.DataFrame, axes: Axes, units: dict[st
             w[key] = _row_labels(runs, a, cols, short=False)
             found.append(Factor(key, a, with_unit(a, unit if cols == [a] else ""), False,
                                 _ordered(w[key], order), cols, unit))
-    zcols = list(dict.fromkeys(c for a in axes.zip for c in varying(runs, a)))
+    zcols = list(dict.fromkeys(c for a in axes.zip for c in _axis_columns(runs, a)))
     if zcols:
         key = f"__f{len(found)}"
         # made from the zipped values, "kind=sine, amplitude=1, Tp=0.25"
-        parts = [_row_labels(runs, a, varying(runs, a), short=True) for a in axes.zip if varying(runs, a)]
+        parts = [_row_labels(runs, a, _axis_columns(runs, a), short=True) for a in axes.zip
+                 if _axis_columns(runs, a)]
         made = pd.concat(parts, axis=1).apply(lambda r: ", ".join(x for x in r if x), axis=1)
         if axes.zip_labels and "zip" in runs.columns and runs["zip"].notna().all():
             w[key] = runs["zip"].astype(str)

@@ -191,6 +191,8 @@ def _map_figure(folder: Path, w: pd.DataFrame, panels: list[Factor], x: Factor, 
                  **{f.name: "panels" for f in panels}}, pd.DataFrame(points))
 
 
+# the analysis' spectral radius of every run that ran, completed or not (report() sets it)
+PREDICTED_RHO = "__small_signal_rho"
 # torque quality beside the largest amplitude held (the larger of the two joints')
 TORQUE_QUALITY = ("torque_hf_rms", "torque_step_max", "torque_tv")
 
@@ -246,7 +248,8 @@ def amplitude_held(w: pd.DataFrame, keys: list[Factor], y: Factor, linked: dict[
             first, why = a, ", ".join(sorted(set(c["status"])))
             at_first = {f"first_not_held_{n}": float(c[col].iloc[0]) for col, n in linked.items()}
             break
-        rho = float(d["small_signal_rho"].max()) if "small_signal_rho" in d.columns else math.nan
+        rho_col = PREDICTED_RHO if PREDICTED_RHO in d.columns else "small_signal_rho"
+        rho = float(d[rho_col].max()) if rho_col in d.columns else math.nan
         amplitudes = {**at_held, **at_first} if linked else {"largest_amplitude_held": held, "first_not_held": first}
         rows.append({**{f.name: v for f, v in zip(keys, key, strict=True)}, **amplitudes,
                      "first_not_held_status": why,
@@ -290,5 +293,6 @@ def robustness(folder: Path, w: pd.DataFrame, factors: list[Factor]) -> tuple[li
                      "not; over a frequency, capacity_proposed is the paper's law's predicted limit (the dashed line "
                      "of the map); torque_hf_rms_at_held, torque_step_max_at_held and torque_tv_at_held [N·m] the "
                      "torque's jitter, largest step and total variation there (the larger joint's), small_signal_rho "
-                     "the analysis' spectral radius (the largest of the cell's runs). Also in amplitude_held.csv."),
+                     "the analysis' spectral radius (the largest of the cell's runs, diverged ones too: it is "
+                     "computed before each run). Also in amplitude_held.csv."),
                     held)]
