@@ -53,8 +53,10 @@ def main() -> None:
     args = ap.parse_args()
     held = pd.read_csv(args.out / "report" / "amplitude_held.csv")
     held[["plant.segments", DELAY]] = held[["plant.segments", DELAY]].astype(int)
-    runs = pd.read_parquet(args.out / "runs.parquet", columns=[RESP])
+    runs = pd.read_parquet(args.out / "runs.parquet", columns=[RESP, "controller.law"])
     top = float(runs[RESP].max())
+    if "controller.law" not in held:  # a run of one law: the law is no axis of the report
+        held.insert(0, "controller.law", runs["controller.law"].iloc[0])
     combos = sorted(held[[DELAY, NOISE]].drop_duplicates().itertuples(index=False, name=None))
     print("| law | N | h [s] | " + " | ".join(f"delay {d}, θ noise {n:g}" for d, n in combos)
           + " | ρ | torque_hf_rms there [N·m] | torque_step_max | torque_tv |")
