@@ -291,7 +291,8 @@ class _PlantAtRest:
         self.xs, self.u = self._rest(xs, point.theta)
 
     def evaluate(self, xs: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(derivatives, measured theta1, theta2, omega1, omega2) of the plant at states xs under u."""
+        """(derivatives, measured theta1, theta2, omega1, omega2) of the plant at states xs under u:
+        what the law measures, the sensor's outputs where the plant has a sensor stage."""
         fns, comp, w = self.fns, self.comp, self.wires
         self._u[:] = u
         self._x[:] = xs
@@ -300,7 +301,9 @@ class _PlantAtRest:
         st |= fns.set_time(comp, self.t)
         st |= fns.set_states(comp, self._x.ctypes.data, self.n)
         st |= fns.get_derivatives(comp, self._dx.ctypes.data, self.n)
-        st |= fns.get_real(comp, w.vr_x.ctypes.data, 4, self._y.ctypes.data)
+        # what the law reads: a sensor stage's outputs (its filter's lag is part of the loop), else the states
+        read = w.vr_m if w.sensed else w.vr_x
+        st |= fns.get_real(comp, read.ctypes.data, 4, self._y.ctypes.data)
         if st != 0:
             raise RuntimeError("crtube: analyze: the plant FMU refused a state near the operating point")
         return self._dx.copy(), self._y.copy()

@@ -236,6 +236,8 @@ CELLS = [
     (1, ['controller.law="computed_torque_pd"', "sim.h=1e-2"]),
     (1, ['controller.law="pt_smc"', "sim.h=1e-3"]),
     (2, [R, 'plant.model="rod"', "plant.segments=2", "sim.h=1e-4"]),
+    # the sensor's low-pass: the law reads its output, whose lag the direct-drive law does not survive
+    (2, [R, "sim.h=1e-3", "sensor.omega_f=2000"]), (2, ["sim.h=1e-4", "sensor.omega_f=300"]),
 ]
 DURATION = 1.0        # [s]: at least 0.5 s after t* (at most 0.5 s) for an unstable mode to show
 WINDOW = 0.1          # [s] at the end of the run

@@ -17,7 +17,7 @@ BENCH_ROD = ['controller.law="robust_flex"', 'plant.model="rod"', "plant.segment
 SCENARIOS = {   # name: (case, settings, the margin the scan gives)
     "unstable at its delay": (1, ['controller.law="robust"', "sim.h=1e-3", "disturbances.delay_steps=1"], 0),
     "no loss within the search": (1, ['controller.law="computed_torque_pd"', "sim.h=1e-4"], None),
-    "bench rod, large margin": (2, BENCH_ROD, 13),
+    "bench rod, large margin": (2, BENCH_ROD, 9),
     "17 frozen gains": (1, ["sim.h=1e-4"], 4),
     "robust_flex on the paper plant": (1, ['controller.law="robust_flex"', "sim.h=1e-3",
                                            "disturbances.delay_steps=1"], 2),
