@@ -3,7 +3,8 @@
 The loop is linearised about the tube's centre once the tube and the gain have settled
 (t* = max(Tp, Tc), on the sample grid), with the reference frozen at its value there: the plant
 at rest at θ* = y_r(t*) + the tube's centre, under the torque that holds it against its
-stiffness, gravity and the disturbances of t* (noise excluded), and the law's memory at the
+stiffness, gravity and the steps of disturbance taken by t* (noise and sinusoids excluded: the
+sinusoids are the input of the forced response, about this mean), and the law's memory at the
 matching fixed point (the observer's estimate that makes the law give that torque, the previous
 sample equal to this one, the actor-critic weights at 0). The state of the linear loop is the
 plant FMU's continuous states, the law's memory and the measurement delay line.
@@ -32,9 +33,10 @@ from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg
+import scipy.optimize
 import threadpoolctl
 
-from . import delay_roots, engine, fmu_session, law, plugins, stiff
+from . import delay_roots, engine, fmu_session, law, plugins, robust_flex, stiff
 from .controller import Controller
 from .layouts import FLEX_MAX_DELAY, FlexMemory, Law, Memory, Param
 from .scenario import Scenario
@@ -53,6 +55,9 @@ REST_ITERATIONS = 30
 
 # The laws whose feedback scales with the prescribed-time gain mu (the rest have none to freeze)
 _MU_LAWS = (Law.proposed, Law.no_rl, Law.no_tube, Law.robust)
+# The laws that act on the logit z = ln(eps/(1 - eps)) of the error's place in the tube; robust_flex
+# continues it by its tangent beyond EPS_LINEAR; the rest act on the error itself.
+_LOGIT_LAWS = (Law.proposed, Law.no_rl, Law.const_mu, Law.robust)
 
 
 @dataclass(frozen=True)
@@ -74,6 +79,11 @@ class Analysis:
     step_check: float         # |rho at CHECK_FACTOR x the difference steps - rho| / rho
     noise: tuple[float, float, float]  # per-sample std of the law's theta, omega input [rad, rad/s], encoder step [rad]
     torque_noise: tuple[float, float]  # stationary rms of u_i those make in the linear loop [N.m] (nan: rho >= 1)
+    # The scenario's sinusoidal disturbances (torques and tip forces), nan where rho >= 1:
+    forced_error: tuple[float, float]   # peak |theta_i - theta*_i| they make in the linear loop [rad]
+    forced_offset: tuple[float, float]  # that peak through the law's transformation, from the tube's centre [rad] (inf: beyond its reach)
+    half_width: tuple[float, float]     # the tube's half-width at t* [rad]
+    force_scale: float                  # the factor on their amplitudes at which the peak reaches the wall (inf: none)
 
     @property
     def stable(self) -> bool:
@@ -85,6 +95,9 @@ class Analysis:
         d["eigenvalue"] = [self.eigenvalue.real, self.eigenvalue.imag]
         d["mu"] = None if math.isnan(self.mu) else self.mu
         d["rho_by_mu"] = [list(p) for p in self.rho_by_mu]
+        # JSON has no inf: an offset beyond the transformation's reach, a scale without sinusoids
+        d["forced_offset"] = [None if math.isinf(x) else x for x in self.forced_offset]
+        d["force_scale"] = None if math.isinf(self.force_scale) else self.force_scale
         return d
 
     def summary(self) -> str:
@@ -108,6 +121,16 @@ class Analysis:
             noise = [(f"measurement noise (theta {self.noise[0]:.3g} rad with the encoder's {self.noise[2]:.3g} rad "
                       f"as uniform noise, omega {self.noise[1]:.3g} rad/s): torque rms ({self.torque_noise[0]:.3g}, "
                       f"{self.torque_noise[1]:.3g}) N.m")]
+        forced = []
+        if math.isnan(self.force_scale):
+            forced = ["sinusoidal disturbances: no forced response (the loop is unstable)"]
+        elif math.isfinite(self.force_scale):
+            at = ", ".join("beyond the transformation's reach" if math.isinf(o) else f"{1e3 * o:.3g}"
+                           for o in self.forced_offset)
+            forced = [(f"sinusoidal disturbances: peak error ({1e3 * self.forced_error[0]:.3g}, "
+                       f"{1e3 * self.forced_error[1]:.3g}) mrad in the linear loop, ({at}) mrad from the tube's centre "
+                       f"through the law's transformation, in a half-width of ({1e3 * self.half_width[0]:.3g}, "
+                       f"{1e3 * self.half_width[1]:.3g}) mrad: the wall at {self.force_scale:.3g} x their amplitudes")]
         return "\n".join([
             f"spectral radius: {self.rho:.{digits}g}{mu_text}",
             (f"dominant mode: {self.frequency:.4g} Hz, damping ratio {self.damping:.3g} "
@@ -117,7 +140,19 @@ class Analysis:
             f"{self.torque[1]:.4g}) N.m at t = {self.t:.4g} s, h = {self.h:g} s, delay {self.delay} samples, "
             f"{self.states} states; difference-step check {self.step_check:.1e}"),
             *noise,
+            *forced,
         ])
+
+
+class Period(NamedTuple):
+    """The plant over one control period, linearised at rest: x' = phi x + gamma u + gamma_d d,
+    y = c x (what the law measures), theta = c_theta x (the plant's own angles, which the tube
+    bounds); d = (d1, d2 [N.m], the tip force's x, z [N]), held over the period as the loop holds it."""
+    phi: np.ndarray
+    gamma: np.ndarray
+    c: np.ndarray
+    gamma_d: np.ndarray
+    c_theta: np.ndarray
 
 
 class Blocks(NamedTuple):
@@ -145,17 +180,20 @@ def _one_blas_thread(f):
 
 
 @_one_blas_thread
-def analyze(scenario: Scenario | dict, *, mu_points: int = MU_POINTS, step: float = STEP) -> Analysis:
-    """The spectral radius, dominant mode and delay margin of the scenario's sampled loop (module
-    doc). ``step``: the central differences' relative step (``step_check`` repeats them at
-    CHECK_FACTOR times it)."""
-    prep, point, rest, mus = _set_up(scenario, mu_points)
+def analyze(scenario: Scenario | dict, *, at: float | None = None, mu_points: int = MU_POINTS,
+            step: float = STEP) -> Analysis:
+    """The spectral radius, dominant mode, delay margin and forced response of the scenario's
+    sampled loop (module doc). ``at``: the operating time [s], t* unless given (at least t*: the
+    reference there, the tube settled). ``step``: the central differences' relative step
+    (``step_check`` repeats them at CHECK_FACTOR times it)."""
+    prep, point, rest, mus = _set_up(scenario, mu_points, at)
     base = _linear_loop(prep, point, rest, mus, step)
     check = _linear_loop(prep, point, rest, (base.mu,), step * CHECK_FACTOR)
     lam = base.eigenvalue
     noise = _noise(prep)
     worst = base.blocks[[float(m) for m in mus].index(base.mu)] if base.has_mu else base.blocks[0]
     torque_noise = _torque_noise(worst, prep.dist.delay, noise) if base.rho < 1.0 else (math.nan, math.nan)
+    forced = _forced(base, prep, point.t)
     s = cmath.log(lam) / prep.h if lam != 0 else complex(-math.inf, 0.0)
     frequency = abs(s.imag) / (2.0 * math.pi)
     damping = -s.real / abs(s) if abs(s) > 0 and math.isfinite(abs(s)) else 1.0
@@ -165,7 +203,7 @@ def analyze(scenario: Scenario | dict, *, mu_points: int = MU_POINTS, step: floa
         delay=prep.dist.delay, h=prep.h, t=point.t, theta=(float(point.theta[0]), float(point.theta[1])),
         torque=(float(rest.u[0]), float(rest.u[1])), states=base.states,
         rho_by_mu=tuple((float(m), float(r)) for m, r in zip(mus, base.rho_by_mu, strict=True)) if base.has_mu else (),
-        step_check=abs(check.rho - base.rho) / base.rho, noise=noise, torque_noise=torque_noise)
+        step_check=abs(check.rho - base.rho) / base.rho, noise=noise, torque_noise=torque_noise, **forced._asdict())
 
 
 def _noise(prep: engine.Prepared) -> tuple[float, float, float]:
@@ -201,6 +239,83 @@ def _torque_noise(b: Blocks, delay: int, noise: tuple[float, float, float]) -> t
     return float(math.sqrt(max(var[0], 0.0))), float(math.sqrt(max(var[1], 0.0)))
 
 
+class _Forced(NamedTuple):
+    forced_error: tuple[float, float]
+    forced_offset: tuple[float, float]
+    half_width: tuple[float, float]
+    force_scale: float
+
+
+def _forced(loop: _LoopAt, prep: engine.Prepared, t: float) -> _Forced:
+    """The linear loop's steady response to the scenario's sinusoids, worst over the frozen mu, and
+    where it puts the error in the tube (docs/analysis.md, "Sinusoidal disturbances")."""
+    w1, w2 = (0.5 * float(law.bounds(prep.cp, i, t)[4]) for i in range(2))
+    if loop.rho >= 1.0:
+        return _Forced((math.nan, math.nan), (math.nan, math.nan), (w1, w2), math.nan)
+    peak = np.zeros(2)
+    phasors = _sinusoids(prep.dist)
+    if phasors:
+        for b in loop.blocks:
+            peak = np.maximum(peak, _forced_peak(b, loop.period, prep.dist.delay, prep.h, phasors))
+    kind = int(prep.cp[Param.law])
+    reach = TANGENT_REACH if kind == Law.robust_flex else LOGIT_PEAK if kind in _LOGIT_LAWS else 0.5
+    p1, p2 = float(peak[0]), float(peak[1])
+    scale = min((reach * 2.0 * w / p if p > 0.0 else math.inf) for p, w in ((p1, w1), (p2, w2)))
+    return _Forced((p1, p2), (_offset(p1 / (2.0 * w1), kind) * 2.0 * w1, _offset(p2 / (2.0 * w2), kind) * 2.0 * w2),
+                   (w1, w2), scale)
+
+
+def _sinusoids(dist) -> dict[float, np.ndarray]:
+    """The scenario's sinusoidal torques and tip forces as complex amplitudes over the plant's
+    disturbance inputs (d1, d2, F_x, F_z), summed per frequency [Hz]: components of one frequency
+    add with their phases."""
+    out: dict[float, np.ndarray] = {}
+    for joint, amplitude, f, phase in dist.sines:
+        v = out.setdefault(float(f), np.zeros(engine.N_DISTURBANCES, dtype=complex))
+        v[int(joint) - 1] += amplitude * cmath.exp(1j * phase)
+    for x, z, amplitude, f, phase in dist.tip_sines:
+        v = out.setdefault(float(f), np.zeros(engine.N_DISTURBANCES, dtype=complex))
+        v[2:] += amplitude * cmath.exp(1j * phase) * np.array([x, z])
+    return out
+
+
+def _forced_peak(b: Blocks, period: Period, delay: int, h: float, phasors: dict[float, np.ndarray]) -> np.ndarray:
+    """Per joint, the sum over frequencies of |theta_i|'s steady amplitude: the peak the sum of
+    sinusoids of different frequencies reaches (their phases drift through every alignment)."""
+    a = closed_loop(b, delay)
+    n = b.phi.shape[0]
+    peak = np.zeros(2)
+    for f, v in phasors.items():
+        z = cmath.exp(2j * math.pi * f * h)
+        rhs = np.zeros(a.shape[0], dtype=complex)
+        rhs[:n] = period.gamma_d @ v
+        x = np.linalg.solve(z * np.eye(a.shape[0]) - a, rhs)
+        peak += np.abs(period.c_theta @ x[:n])
+    return peak
+
+
+def _logit_balance(o: float) -> float:
+    """z/r of the logit at the offset o from the tube's centre, in tube widths: (1/4 - o^2) ln((1/2 + o)/(1/2 - o))."""
+    return (0.25 - o * o) * math.log((0.5 + o) / (0.5 - o))
+
+
+LOGIT_PEAK = _logit_balance(0.5 - robust_flex.EPS_LINEAR)   # 0.2236 tube widths, at eps = EPS_LINEAR
+TANGENT_REACH = LOGIT_PEAK + robust_flex.EPS_LINEAR          # robust_flex's z/r at the wall
+
+
+def _offset(q: float, kind: int) -> float:
+    """The offset from the tube's centre (in tube widths) at which the law's transformation balances
+    the linear loop's error q (in tube widths): z(e)/r(e) = q, the quasi-static balance of an
+    acceleration error (docs/controller.md); inf where the transformation cannot (a logit's z/r
+    peaks at LOGIT_PEAK)."""
+    if kind not in _LOGIT_LAWS and kind != Law.robust_flex:
+        return q
+    inner = 0.5 - robust_flex.EPS_LINEAR
+    if q <= LOGIT_PEAK:
+        return scipy.optimize.brentq(lambda o: _logit_balance(o) - q, 0.0, inner, xtol=1e-14) if q > 0 else 0.0
+    return inner + (q - LOGIT_PEAK) if kind == Law.robust_flex else math.inf
+
+
 @_one_blas_thread
 def small_signal_rho(scenario: Scenario) -> float:
     """``analyze(scenario).rho`` without the rest of the analysis (the delay margin's search, the
@@ -214,12 +329,12 @@ def small_signal_rho(scenario: Scenario) -> float:
         return math.nan
 
 
-def _set_up(scenario: Scenario | dict, mu_points: int):
+def _set_up(scenario: Scenario | dict, mu_points: int, at: float | None = None):
     """The resolved scenario, its operating point, the plant at rest there and the frozen gains."""
     sc = scenario if isinstance(scenario, Scenario) else Scenario.from_dict(scenario)
     _refuse(sc)
     prep = engine.Prepared(sc)
-    point = _operating_point(prep)
+    point = _operating_point(prep, at)
     rest = _PlantAtRest(prep, point)
     if np.max(np.abs(rest.u)) >= prep.dist.u_max:
         raise ValueError(f"disturbances.u_max: holding the tube's centre at t = {point.t:.4g} s takes u = "
@@ -244,18 +359,22 @@ class _Point(NamedTuple):
     t: float
     theta: np.ndarray     # theta* = y_r(t*) + the tube's centre
     yr: np.ndarray        # the reference the law sees, frozen at y_r(t*)
-    d: np.ndarray         # the disturbances at t* (torques d1, d2, tip force), noise excluded
+    d: np.ndarray         # the disturbances at t* (torques d1, d2, tip force), noise and sinusoids excluded
 
 
-def _operating_point(prep: engine.Prepared) -> _Point:
+def _operating_point(prep: engine.Prepared, at: float | None = None) -> _Point:
     cp, h = prep.cp, prep.h
     settled = max(cp[Param.Tp], cp[Param.Tc])
-    t = math.ceil(settled / h - 1e-9) * h
+    if at is not None and not (math.isfinite(at) and at >= settled - 1e-9):
+        raise ValueError(f"at: {at!r} s is before t* = max(Tp, Tc) = {settled:g} s, where the tube and the gain "
+                         "have settled (or not a number)")
+    t = math.ceil(max(settled, at or 0.0) / h - 1e-9) * h
     yr, _, _ = prep.ref(t)
     centre = np.array([0.5 * sum(law.bounds(cp, i, t)[:2]) for i in range(2)])
     d = np.zeros(engine.N_DISTURBANCES)
     empty = np.zeros((0, 2))
-    engine.disturbance(t, prep.dist._replace(torque=empty, theta=empty, omega=empty), d)
+    engine.disturbance(t, prep.dist._replace(torque=empty, theta=empty, omega=empty, sines=np.zeros((0, 4)),
+                                             tip_sines=np.zeros((0, 5))), d)
     return _Point(t, yr + centre, yr, d)
 
 
@@ -285,18 +404,20 @@ class _PlantAtRest:
         self._inputs = np.zeros(engine.N_INPUTS)
         self._u = np.zeros(2)
         self._dx = np.zeros(self.n)
-        self._y = np.zeros(4)
+        self._y = np.zeros(6)
         self._x = np.zeros(self.n)
         self.live = self._live(xs)
         self.xs, self.u = self._rest(xs, point.theta)
 
-    def evaluate(self, xs: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(derivatives, measured theta1, theta2, omega1, omega2) of the plant at states xs under u:
-        what the law measures, the sensor's outputs where the plant has a sensor stage."""
+    def evaluate(self, xs: np.ndarray, u: np.ndarray, d: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(derivatives, outputs) of the plant at states xs under u and the disturbances d (those of
+        t* unless given): the outputs are what the law measures (theta1, theta2, omega1, omega2: the
+        sensor's outputs where the plant has a sensor stage), then the plant's own theta1, theta2,
+        which the tube bounds."""
         fns, comp, w = self.fns, self.comp, self.wires
         self._u[:] = u
         self._x[:] = xs
-        engine.fill_inputs(self._inputs, w.sel, w.fold, self._u, self.d)
+        engine.fill_inputs(self._inputs, w.sel, w.fold, self._u, self.d if d is None else d)
         st = fns.set_real(comp, w.vr_in.ctypes.data, w.vr_in.shape[0], self._inputs.ctypes.data)
         st |= fns.set_time(comp, self.t)
         st |= fns.set_states(comp, self._x.ctypes.data, self.n)
@@ -304,24 +425,26 @@ class _PlantAtRest:
         # what the law reads: a sensor stage's outputs (its filter's lag is part of the loop), else the states
         read = w.vr_m if w.sensed else w.vr_x
         st |= fns.get_real(comp, read.ctypes.data, 4, self._y.ctypes.data)
+        st |= fns.get_real(comp, w.vr_x.ctypes.data, 2, self._y[4:].ctypes.data)
         if st != 0:
             raise RuntimeError("crtube: analyze: the plant FMU refused a state near the operating point")
         return self._dx.copy(), self._y.copy()
 
     def jacobian(self, xs: np.ndarray, u: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
-        """Central differences of (derivatives, outputs) in (states, torque): two matrices with
-        n + 2 columns. States and torques bend on a scale of 1 (rad, rad/s, N.m)."""
-        z = np.concatenate([xs, u])
+        """Central differences of (derivatives, outputs) in (states, torque, disturbances): two
+        matrices with n + 2 + N_DISTURBANCES columns. States, torques and forces bend on a scale of
+        1 (rad, rad/s, N.m, N)."""
+        z = np.concatenate([xs, u, self.d])
         n = self.n
-        jf = np.empty((n, n + 2))
-        jy = np.empty((4, n + 2))
-        for j in range(n + 2):
+        jf = np.empty((n, z.size))
+        jy = np.empty((6, z.size))
+        for j in range(z.size):
             dz = step * max(1.0, abs(z[j]))
             zp, zm = z.copy(), z.copy()
             zp[j] += dz
             zm[j] -= dz
-            fp, yp = self.evaluate(zp[:n], zp[n:])
-            fm, ym = self.evaluate(zm[:n], zm[n:])
+            fp, yp = self.evaluate(zp[:n], zp[n:n + 2], zp[n + 2:])
+            fm, ym = self.evaluate(zm[:n], zm[n:n + 2], zm[n + 2:])
             jf[:, j] = (fp - fm) / (2.0 * dz)
             jy[:, j] = (yp - ym) / (2.0 * dz)
         return jf, jy
@@ -363,10 +486,8 @@ class _PlantAtRest:
         raise RuntimeError(f"crtube: analyze: the plant found no rest state at theta = ({theta[0]:.4g}, "
                            f"{theta[1]:.4g}) rad (Newton did not converge)")
 
-    def one_period(self, h: float, substeps: int, integrator: int, step: float) \
-            -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(phi, gamma, c): the plant's live states over one control period as the loop steps it,
-        linearised at rest.
+    def one_period(self, h: float, substeps: int, integrator: int, step: float) -> Period:
+        """The plant's live states over one control period as the loop steps it, linearised at rest.
 
         At rest every stage of a step sits at the rest state (the derivatives vanish there), so one
         step of dt is exactly linear in (x, u): RK4's x' = R(dt A) x + dt S(dt A) B u with
@@ -374,7 +495,8 @@ class _PlantAtRest:
         with W = A (stiff.ros2). ``substeps`` of them under the held torque compose."""
         jf, jy = self.jacobian(self.xs, self.u, step)
         live, n = self.live, self.live.size
-        a, b, c = jf[np.ix_(live, live)], jf[live, self.n:], jy[:, live]
+        # the torque and the disturbances (held over the period alike) as one input
+        a, b = jf[np.ix_(live, live)], jf[live, self.n:]
         dt = h / substeps
         eye = np.eye(n)
         if integrator == stiff.ROS2:
@@ -397,7 +519,7 @@ class _PlantAtRest:
             total = power @ total + total
             power = power @ power
             m >>= 1
-        return phi, gamma, c
+        return Period(phi, gamma[:, :2], jy[:4, live], gamma[:, 2:], jy[4:, live])
 
 
 def _integrator(sc: Scenario) -> int:
@@ -428,16 +550,17 @@ class _LoopAt(NamedTuple):
     states: int
     blocks: tuple[Blocks, ...]    # at each frozen mu
     rho_by_mu: tuple[float, ...]
+    period: Period
 
 
 def _linear_loop(prep: engine.Prepared, point: _Point, rest: _PlantAtRest, mus, step: float) -> _LoopAt:
     """The linear loop at each frozen mu, at the scenario's delay; the worst of them."""
-    phi, gamma, c = rest.one_period(prep.h, prep.substeps, _integrator(prep.scenario), step)
+    period = rest.one_period(prep.h, prep.substeps, _integrator(prep.scenario), step)
     ctl = Controller(prep.scenario)
     best: _LoopAt | None = None
     rhos, all_blocks = [], []
     for mu in mus:
-        blocks = Blocks(phi, gamma, c, *_law_jacobian(ctl, prep, point, rest, float(mu), step))
+        blocks = Blocks(period.phi, period.gamma, period.c, *_law_jacobian(ctl, prep, point, rest, float(mu), step))
         all_blocks.append(blocks)
         eig = np.linalg.eigvals(closed_loop(blocks, prep.dist.delay))
         k = int(np.argmax(np.abs(eig)))
@@ -445,7 +568,8 @@ def _linear_loop(prep: engine.Prepared, point: _Point, rest: _PlantAtRest, mus, 
         rhos.append(rho)
         if best is None or rho > best.rho:
             lam = complex(eig[k])
-            best = _LoopAt(rho, float(mu), not math.isnan(mu), complex(lam.real, abs(lam.imag)), len(eig), (), ())
+            best = _LoopAt(rho, float(mu), not math.isnan(mu), complex(lam.real, abs(lam.imag)), len(eig), (), (),
+                           period)
     assert best is not None
     return best._replace(blocks=tuple(all_blocks), rho_by_mu=tuple(rhos))
 

@@ -70,21 +70,25 @@ def test_the_plants_period_map_is_rk4_of_the_fmu_about_rest():
     rest = _PlantAtRest(prep, _operating_point(prep))
     f, y = rest.evaluate(rest.xs, rest.u)
     assert np.max(np.abs(f)) < 1e-9 and y[:2] == pytest.approx(_operating_point(prep).theta, abs=1e-12)
-    phi, gamma, _ = rest.one_period(prep.h, 3, stiff.RK4, STEP)
+    p = rest.one_period(prep.h, 3, stiff.RK4, STEP)
 
-    def period(x, u):  # three classical RK4 steps of the FMU's derivatives under the held torque
+    def period(x, u, d):  # three classical RK4 steps of the FMU's derivatives under the held torque and forces
         dt = prep.h / 3
         for _ in range(3):
-            k1 = rest.evaluate(x, u)[0]
-            k2 = rest.evaluate(x + dt / 2 * k1, u)[0]
-            k3 = rest.evaluate(x + dt / 2 * k2, u)[0]
-            k4 = rest.evaluate(x + dt * k3, u)[0]
+            k1 = rest.evaluate(x, u, d)[0]
+            k2 = rest.evaluate(x + dt / 2 * k1, u, d)[0]
+            k3 = rest.evaluate(x + dt / 2 * k2, u, d)[0]
+            k4 = rest.evaluate(x + dt * k3, u, d)[0]
             x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         return x
 
-    direct = _central_jacobian(lambda z: period(z[:4], z[4:]), np.concatenate([rest.xs, rest.u]))
-    assert phi == pytest.approx(direct[:, :4], rel=1e-6, abs=1e-9)
-    assert gamma == pytest.approx(direct[:, 4:], rel=1e-6, abs=1e-9)
+    direct = _central_jacobian(lambda z: period(z[:4], z[4:6], z[6:]), np.concatenate([rest.xs, rest.u, rest.d]))
+    assert p.phi == pytest.approx(direct[:, :4], rel=1e-6, abs=1e-9)
+    assert p.gamma == pytest.approx(direct[:, 4:6], rel=1e-6, abs=1e-9)
+    # the joint torques d1, d2 act as the torque does; the tip force bends both sections
+    assert p.gamma_d[:, :2] == pytest.approx(p.gamma, rel=1e-6, abs=1e-12)
+    assert p.gamma_d == pytest.approx(direct[:, 6:], rel=1e-6, abs=1e-9) and np.all(np.abs(p.gamma_d[2:, 2]) > 0)
+    assert p.c_theta == pytest.approx(p.c[:2], abs=0)   # without a sensor the law reads the plant's own angles
 
 
 def test_the_plants_period_map_is_the_loops_own_ros2_step_about_rest():
@@ -95,7 +99,7 @@ def test_the_plants_period_map_is_the_loops_own_ros2_step_about_rest():
     prep = engine.Prepared(sc)
     rest = _PlantAtRest(prep, _operating_point(prep))
     n = rest.n
-    phi, gamma, _ = rest.one_period(prep.h, 2, stiff.ROS2, STEP)
+    phi, gamma = rest.one_period(prep.h, 2, stiff.ROS2, STEP)[:2]
     ws = engine.scratch(0, 0, n, stiff.ROS2)
 
     def period(x, u):
@@ -131,14 +135,14 @@ def test_the_assembled_loop_is_the_one_step_maps_jacobian():
         mem[keep] = state[4:-4]
         ctl.memory = mem
         u = np.array(ctl.step(point.t, buf[:2], buf[2:], point.yr, zero, zero, prep.h))
-        measured = rest.evaluate(xs, u)[1]
+        measured = rest.evaluate(xs, u)[1][:4]   # what the law reads
         k1 = rest.evaluate(xs, u)[0]
         k2 = rest.evaluate(xs + prep.h / 2 * k1, u)[0]
         k3 = rest.evaluate(xs + prep.h / 2 * k2, u)[0]
         k4 = rest.evaluate(xs + prep.h * k3, u)[0]
         return np.concatenate([xs + prep.h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), ctl.memory[keep], measured])
 
-    x0 = np.concatenate([rest.xs, mem0[keep], rest.evaluate(rest.xs, rest.u)[1]])
+    x0 = np.concatenate([rest.xs, mem0[keep], rest.evaluate(rest.xs, rest.u)[1][:4]])
     assert one_period(x0) == pytest.approx(x0, abs=1e-9)  # a fixed point
     jac = np.empty((x0.size, x0.size))
     for j in range(x0.size):
@@ -277,3 +281,62 @@ def test_the_campaign_column_is_the_analysis_radius_and_nan_where_it_does_not_ap
     assert small_signal_rho(sc) == analyze(sc).rho
     held = sc.with_overrides(["disturbances.u_max=1.0"])  # the actuators cannot hold the tube's centre
     assert math.isnan(small_signal_rho(held))
+
+
+# robust_flex on the paper plant holding y_r still: after the start's transient the error is the
+# loop's steady response to the heartbeat's tip force alone
+STILL = ['controller.law="robust_flex"', "sim.h=1e-3", "disturbances.delay_steps=1", "reference.offset=[0.5, 0.6]",
+         "reference.slopes=[0.0, 0.0, 0.0, 0.0, 0.0]", "initial.theta=[0.5, 0.6]", "sim.duration=4.0",
+         "sim.record_every=1e-3"]
+
+
+def _heartbeat(amplitude: float):
+    return paper_case(3).with_overrides(
+        [*STILL, f'disturbances.components.heart={{kind="tip_sine", amplitude={amplitude}, frequency=1.2}}'])
+
+
+def test_the_forced_response_is_the_runs_steady_sinusoid_through_the_transformation():
+    unit = analyze(_heartbeat(1.0))
+    assert unit.half_width == pytest.approx((0.005, 0.005))   # q_inf = 0.01 rad, the tube's centre at e = 0
+    for k in (0.25, 0.8, 1.25):   # the logit's inner branch, its tangent, beyond the wall
+        a = analyze(_heartbeat(k * unit.force_scale))
+        assert a.forced_error == pytest.approx(np.array(unit.forced_error) * k * unit.force_scale, rel=1e-9)
+        s = simulate(_heartbeat(k * unit.force_scale)).series
+        measured = np.abs(s.loc[s.t >= 2.0, ["e1", "e2"]]).max().to_numpy()
+        assert measured == pytest.approx(np.array(a.forced_offset), rel=0.02)
+        assert (np.max(measured / np.array(a.half_width)) < 1.0) == (k < 1.0)   # the wall at force_scale
+    # at a small force the transformation is linear: the offset is the linear loop's error
+    small = analyze(_heartbeat(0.05 * unit.force_scale))
+    assert small.forced_offset == pytest.approx(small.forced_error, rel=2e-3)
+
+
+def test_the_transformations_balance_and_reach():
+    from crtube.controller.analyze import LOGIT_PEAK, TANGENT_REACH, _offset
+    from crtube.controller.layouts import Law
+    from crtube.controller.robust_flex import EPS_LINEAR
+    assert LOGIT_PEAK == pytest.approx(0.22387, abs=1e-5) and TANGENT_REACH == pytest.approx(LOGIT_PEAK + EPS_LINEAR)
+    assert _offset(LOGIT_PEAK, Law.robust) == pytest.approx(0.5 - EPS_LINEAR, abs=1e-6)   # the logit's peak
+    assert _offset(LOGIT_PEAK + 1e-6, Law.robust) == math.inf                               # beyond it, none
+    assert _offset(TANGENT_REACH, Law.robust_flex) == pytest.approx(0.5)                   # the wall
+    assert _offset(0.3, Law.computed_torque_pd) == 0.3                                      # a law on e itself
+    q = 0.1
+    o = _offset(q, Law.proposed)   # z/r of the logit there is q
+    assert (0.25 - o * o) * math.log((0.5 + o) / (0.5 - o)) == pytest.approx(q, rel=1e-12)
+
+
+def test_analyze_at_a_later_time_and_its_errors():
+    sc = paper_case(2).with_overrides(['controller.law="robust_flex"', "sim.h=1e-3"])
+    late = analyze(sc, at=3.0)
+    assert late.t == pytest.approx(3.0) and late.theta != analyze(sc).theta
+    with pytest.raises(ValueError, match=r"^at: 0.1 s is before t\* = max\(Tp, Tc\) = 0.25 s"):
+        analyze(sc, at=0.1)
+    out = CliRunner().invoke(cli, ["analyze", "--case", "paper3", "--controller", "robust_flex", "--set", "sim.h=1e-3",
+                                   "--set", 'disturbances.components.heart={kind="tip_sine", amplitude=1, frequency=1.2}',
+                                   "--at", "1.0", "--json"])
+    assert out.exit_code == 0, out.output
+    d = json.loads(out.output)
+    assert d["t"] == pytest.approx(1.0) and d["force_scale"] > 1 and len(d["forced_offset"]) == 2
+    bad = CliRunner().invoke(cli, ["analyze", "--case", "paper2", "--at", "0.1"])
+    assert bad.exit_code == 2 and bad.output.startswith("crtube: error: at: 0.1 s is before t*")
+    none = json.loads(CliRunner().invoke(cli, ["analyze", "--case", "paper3", "--json"]).output)
+    assert none["force_scale"] is None and none["forced_error"] == [0.0, 0.0]   # no sinusoid: no wall
