@@ -302,7 +302,8 @@ def test_the_forced_response_is_the_runs_steady_sinusoid_through_the_transformat
         a = analyze(_heartbeat(k * unit.force_scale))
         assert a.forced_error == pytest.approx(np.array(unit.forced_error) * k * unit.force_scale, rel=1e-9)
         s = simulate(_heartbeat(k * unit.force_scale)).series
-        measured = np.abs(s.loc[s.t >= 2.0, ["e1", "e2"]]).max().to_numpy()
+        w = s.loc[s.t >= 2.0]
+        measured = np.abs(w[["theta1", "theta2"]].to_numpy() - w[["yr1", "yr2"]].to_numpy()).max(axis=0)
         assert measured == pytest.approx(np.array(a.forced_offset), rel=0.02)
         assert (np.max(measured / np.array(a.half_width)) < 1.0) == (k < 1.0)   # the wall at force_scale
     # at a small force the transformation is linear: the offset is the linear loop's error
