@@ -85,19 +85,31 @@ def bounds(cp, i, t):
 
 
 @hot
-def transform(e, de, b_lo, db_lo, ddb_lo, w, dw, ddw, eps_min):
+def transform(e, de, b_lo, db_lo, ddb_lo, w, dw, ddw, eps_min, tangent=False):
     """Error transformation: eps (raw), z, dz/dt, r, dr/dt, omega, d omega/dt.
 
-    eps outside (eps_min, 1 - eps_min) is clamped so z stays finite; the caller counts the raw
-    eps outside (0, 1) as a tube violation."""
+    The logit z = ln(eps/(1 - eps)) on [eps_min, 1 - eps_min]. Beyond, eps is clamped so z stays
+    finite (the caller counts the raw eps outside (0, 1) as a tube violation), or with ``tangent``
+    the logit is continued by its tangent there (robust_flex: z and r continuous, r constant)."""
     eps_raw = (e - b_lo) / w
-    eps = min(max(eps_raw, eps_min), 1.0 - eps_min)
-    z = math.log(eps / (1.0 - eps))
-    r = 1.0 / (eps * (1.0 - eps) * w)
+    beyond = tangent and not eps_min <= eps_raw <= 1.0 - eps_min
+    if beyond:
+        edge = eps_min if eps_raw < eps_min else 1.0 - eps_min
+        slope = 1.0 / (eps_min * (1.0 - eps_min))  # dz/d eps at the edge, and beyond it
+        eps = eps_raw
+        z = math.log(edge / (1.0 - edge)) + slope * (eps - edge)
+        r = slope / w
+    else:
+        eps = min(max(eps_raw, eps_min), 1.0 - eps_min)
+        z = math.log(eps / (1.0 - eps))
+        r = 1.0 / (eps * (1.0 - eps) * w)
     om = -r * (db_lo + eps * dw)
     dz = r * de + om
     deps = (de - db_lo - eps * dw) / w
-    dr = -r * r * (deps * (1.0 - 2.0 * eps) * w + eps * (1.0 - eps) * dw)
+    if beyond:
+        dr = -r * dw / w
+    else:
+        dr = -r * r * (deps * (1.0 - 2.0 * eps) * w + eps * (1.0 - eps) * dw)
     dom = -dr * (db_lo + eps * dw) - r * (ddb_lo + deps * dw + eps * ddw)
     return eps_raw, z, dz, r, dr, om, dom
 

@@ -12,7 +12,7 @@ robot: a delayed, filtered, quantised measurement of theta alone (docs/controlle
   torques applied since, to the present sample.
 - The robust law's step on the predicted state, with its own gains mu, gamma from the bandwidth
   rule (``design``) and no set-valued layer (k_ph = 0), so the feedback stays linear near s = 0,
-  and its own error transformation (``transform``): the logit, continued linearly near the walls,
+  and the logit continued by its tangent near the walls (``law.transform`` with ``tangent``),
   so that a force too big for the tube leaves it with bounded torque (controller.eps_min unused).
 - On a tendon drive (a first-order lag T_a from command to torque), the drive inverted from the
   law's own model of it: mostly (DRIVE_MEAN) the command whose torque averages the law's torque
@@ -54,7 +54,7 @@ OBSERVER_FACTOR = 3.0    # the observer's poles at OBSERVER_FACTOR omega_c (capp
 # (no ringing, but half a period of lag the step does not see): the ringing falls to -0.70 per sample
 DRIVE_MEAN = 0.75
 # The error transformation's logit ends where eps (1 - eps) ln(eps/(1 - eps)) peaks in size (the
-# root of (1 - 2 eps) ln(eps/(1 - eps)) + 1 = 0), and continues by its tangent beyond (``transform``)
+# root of (1 - 2 eps) ln(eps/(1 - eps)) + 1 = 0), and continues by its tangent beyond (law.transform)
 EPS_LINEAR = 0.17604088548519864
 GAMMA_FACTOR = 2.0       # gamma = GAMMA_FACTOR omega_c: the s-loop at 3 omega_c, the z-loop at omega_c
 
@@ -211,37 +211,17 @@ def _gain(cp, t):
 
 
 @hot
-def transform(e, de, b_lo, db_lo, ddb_lo, w, dw, ddw):
-    """law.transform's logit z = ln(eps/(1 - eps)) on [EPS_LINEAR, 1 - EPS_LINEAR], continued by its
-    tangent beyond: z, dz/dt, r, dr/dt, d omega/dt. Where the logit holds, an acceleration error da
-    of the law's model settles the loop at z/r = da/(mu (mu + gamma)), and z/r = eps (1 - eps) w z
-    peaks in size at EPS_LINEAR: nearer the wall the logit pushes back less, so a force beyond that
-    peak ran the error to the wall, where a clamped eps (law.transform) gives r ~ 1/(eps_min w)
-    and a torque ~ r de^2 (the run diverged). The tangent keeps r at its value there, and z/r
-    growing with e: such a force leaves the tube, by as much as the linear law with those gains
-    lets it, and the run says so."""
-    eps = (e - b_lo) / w
-    if EPS_LINEAR <= eps <= 1.0 - EPS_LINEAR:
-        _, z, dz, r, dr, _, dom = law.transform(e, de, b_lo, db_lo, ddb_lo, w, dw, ddw, EPS_LINEAR)
-        return z, dz, r, dr, dom
-    edge = EPS_LINEAR if eps < EPS_LINEAR else 1.0 - EPS_LINEAR
-    slope = 1.0 / (EPS_LINEAR * (1.0 - EPS_LINEAR))  # dz/d eps at the edge, and beyond it
-    z = math.log(edge / (1.0 - edge)) + slope * (eps - edge)
-    r = slope / w
-    om = -r * (db_lo + eps * dw)
-    dz = r * de + om
-    deps = (de - db_lo - eps * dw) / w
-    dr = -r * dw / w
-    dom = -dr * (db_lo + eps * dw) - r * (ddb_lo + deps * dw + eps * ddw)
-    return z, dz, r, dr, dom
-
-
-@hot
 def _joint(cp, i, t, e, de, mu, dmu, f, ddyr, mon, h):
-    """The robust law's joint (law._joint) with this law's gamma, no set-valued layer and its own
-    transformation (``transform``): returns (s, r, the model-based part of the acceleration)."""
+    """The robust law's joint (law._joint) with this law's gamma, no set-valued layer and the
+    logit continued by its tangent: returns (s, r, the model-based part of the acceleration)."""
     b_lo, _, db_lo, ddb_lo, w, dw, ddw = law.tube_monitor(cp, i, t, e, mon)
-    z, dz, r, dr, dom = transform(e, de, b_lo, db_lo, ddb_lo, w, dw, ddw)
+    # the logit on [EPS_LINEAR, 1 - EPS_LINEAR] and its tangent beyond (docs/controller.md): where
+    # the logit holds, an acceleration error da of the law's model settles the loop at z/r =
+    # da/(mu (mu + gamma)), and z/r = eps (1 - eps) w z peaks in size at EPS_LINEAR. A force beyond
+    # that peak ran the error to the wall, where a clamped eps gives r ~ 1/(eps_min w) and a torque
+    # ~ r de^2 (the run diverged); on the tangent z/r keeps growing with e, so such a force leaves
+    # the tube by what the gains let it, and the run says so
+    _, z, dz, r, dr, _, dom = law.transform(e, de, b_lo, db_lo, ddb_lo, w, dw, ddw, EPS_LINEAR, True)
     mon[Monitor.z1 + i] = z
     sv = dz + mu * z
     mon[Monitor.s1 + i] = sv

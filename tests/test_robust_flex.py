@@ -241,10 +241,19 @@ def _tube_path(t):
     return e, b, w
 
 
+def transform(e, de, b, db, ddb, w, dw, ddw):
+    """robust_flex's transformation: law.transform's logit on [EPS_LINEAR, 1 - EPS_LINEAR] and its
+    tangent beyond; (z, dz/dt, r, dr/dt, d omega/dt)."""
+    from crtube.controller import law
+    from crtube.controller.robust_flex import EPS_LINEAR
+    _, z, dz, r, dr, _, dom = law.transform(e, de, b, db, ddb, w, dw, ddw, EPS_LINEAR, True)
+    return z, dz, r, dr, dom
+
+
 @pytest.mark.parametrize("t", [0.05, 0.3, 0.6, 0.9])
 def test_the_flex_transformation_is_the_logit_inside_its_band_and_its_tangent_beyond(t):
     from crtube.controller import law
-    from crtube.controller.robust_flex import EPS_LINEAR, transform
+    from crtube.controller.robust_flex import EPS_LINEAR
 
     def at(t):
         (e, de, _), (b, db, ddb), (w, dw, ddw) = _tube_path(t)
@@ -270,7 +279,7 @@ def test_the_flex_transformation_is_the_logit_inside_its_band_and_its_tangent_be
 
 
 def test_the_flex_transformation_is_continuous_at_the_ends_of_its_band():
-    from crtube.controller.robust_flex import EPS_LINEAR, transform
+    from crtube.controller.robust_flex import EPS_LINEAR
     for edge in (EPS_LINEAR, 1 - EPS_LINEAR):
         inside, beyond = (transform(edge + s * 1e-12, 0.3, 0.0, 0.1, 0.0, 1.0, -0.2, 0.0) for s in (
             1 if edge < 0.5 else -1, -1 if edge < 0.5 else 1))
