@@ -651,7 +651,7 @@ def closed_loop(b: Blocks, delay: int) -> np.ndarray:
     """The linear loop's one-period matrix with ``delay`` samples of measurement delay: state
     (plant, memory, the measurements of the last ``delay`` samples, newest first)."""
     n, m = b.phi.shape[0], b.mm.shape[0]
-    size = n + m + 4 * delay
+    size = loop_size(b, delay)
     a = np.zeros((size, size))
     x, mem, line = slice(0, n), slice(n, n + m), n + m
     if delay == 0:
@@ -670,6 +670,11 @@ def closed_loop(b: Blocks, delay: int) -> np.ndarray:
     return a
 
 
+def loop_size(b: Blocks, delay: int) -> int:
+    """Rows of ``closed_loop(b, delay)``: the plant's states, the law's memory, 4 measurements per sample of delay."""
+    return b.phi.shape[0] + b.mm.shape[0] + 4 * delay
+
+
 def spectral_radius(b: Blocks, delay: int) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(closed_loop(b, delay)))))
 
@@ -686,7 +691,7 @@ def _delay_margin(blocks: tuple[Blocks, ...], delay: int, rho: float, worst: Blo
     matrix does not confirm it, the matrix decides each of those delays in turn."""
     if rho >= 1.0:
         return 0
-    rows = blocks[0].phi.shape[0] + blocks[0].mm.shape[0] + 4 * delay
+    rows = loop_size(blocks[0], delay)
     small = min(max(0, (SMALL_LOOP - rows) // 4), MAX_EXTRA_DELAY)
     found = _scan(blocks, delay, 1, small)
     if found is not None or small == MAX_EXTRA_DELAY:

@@ -56,7 +56,7 @@ def test_the_delay_margin_is_the_plain_scans(name):
 def test_the_bench_rod_is_searched_by_the_sweep_beyond_its_small_matrices():
     # so that the margin above is the sweep's, confirmed, and not the matrix's alone
     _, delay, loop = _loop(2, BENCH_ROD)
-    rows = loop.blocks[0].phi.shape[0] + loop.blocks[0].mm.shape[0] + 4 * delay
+    rows = an.loop_size(loop.blocks[0], delay)
     assert (an.SMALL_LOOP - rows) // 4 < SCENARIOS["bench rod, large margin"][2]
 
 
