@@ -1,22 +1,29 @@
 """Measure the bench-rod tables of "Sinusoidal disturbances" in docs/analysis.md.
 
-    python docs/scripts/forced_response.py [--map RESULTS]
+    python docs/scripts/forced_response.py [--map RESULTS | --design]
 
 robust_flex on the bench rod (N = 5, h = 1e-3 s, one sample of delay, the tendon drive, the
 sensor's 300 rad/s low-pass and encoder, theta only) with the reference held still, both tip forces
 at k times the bench targets (0.5 N respiration at 0.25 Hz, 0.2 N heartbeat at 1.2 Hz): the
 analysis's predicted offset and wall against the largest |e| over [2, 6] s of a 6 s run. With
 --map: the analysis of a finished bench rod map (campaigns/robustness/bench_rod.toml, its
-robust_flex cells at 1 x the targets without theta noise) at t* and at 3 s, against the runs.
+robust_flex cells at 1 x the targets without theta noise) at t* and at 3 s, against the runs. With
+--design: what bounds the wall of the bench targets on case 3 (moving reference, theta noise):
+robust_flex's rule with its three factors swept (the continuum fraction, gamma / omega_c, the
+observer's poles / omega_c), for each of h = 1e-3 and 1e-4 s and the sensor at 300 and 1000 rad/s,
+the three loops with the farthest wall (the worse of t* and 3 s) among those that decay at 1/s or
+faster (rho < e^-h).
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
+import math
 from pathlib import Path
 
 import numpy as np
-from crtube.controller import analyze, paper_case, simulate
+from crtube.controller import analyze, paper_case, robust_flex, simulate
 
 ROD = ['controller.law="robust_flex"', 'plant.model="rod"', "plant.segments=5", "sim.h=1e-3",
        "disturbances.delay_steps=1", "model.rho_l=0.0555", 'drive.model="tendon"', "drive.T_a=5e-3",
@@ -71,8 +78,36 @@ def bench_map(results: Path) -> None:
           f"joint 2 {q[:, 1].min():.3f}-{q[:, 1].max():.3f}")
 
 
+def design() -> None:
+    print("| h [s] | ω_f [rad/s] | fraction, γ/ω_c, ω_o/ω_c | ω_c [1/s] (limit) | ρ | the wall at t*, at 3 s |")
+    print("|---|---|---|---|---|---|")
+    base = [*ROD[:11], "sim.duration=3.0", "disturbances.theta_noise=1e-4", *_forces(1.0)]
+    rule = robust_flex.CONTINUUM_FRACTION, robust_flex.GAMMA_FACTOR, robust_flex.OBSERVER_FACTOR
+    try:
+        for h, wf in itertools.product((1e-3, 1e-4), (300, 1000)):
+            found = []
+            for factors in itertools.product((0.4, 0.5, 0.6, 0.7, 0.8, 1.0, 1.2), (0.5, 1.0, 1.5, 2.0, 3.0),
+                                             (1.5, 2.0, 3.0, 4.0, 6.0)):
+                robust_flex.CONTINUUM_FRACTION, robust_flex.GAMMA_FACTOR, robust_flex.OBSERVER_FACTOR = factors
+                sc = paper_case(3).with_overrides([*base, f"sim.h={h}", f"sensor.omega_f={wf}"])
+                a = analyze(sc)
+                if a.rho < math.exp(-h):
+                    b = analyze(sc, at=3.0)
+                    found.append((min(a.force_scale, b.force_scale), a.force_scale, b.force_scale, factors,
+                                  sc.flex_design(), a.rho, factors == rule))
+            found.sort(key=lambda f: f[0], reverse=True)
+            shown = found[:3] + [f for f in found if f[6]]   # and the rule as it is
+            for _, t0, t3, (frac, g, o), d, rho, is_rule in shown:
+                print(f"| {h:g} | {wf} | {frac:g}, {g:g}, {o:g}{' (the rule)' if is_rule else ''} | {d.mu:.3g} ({d.limit}) "
+                      f"| {rho:.4f} | {t0:.3g} ×, {t3:.3g} × |", flush=True)
+    finally:
+        robust_flex.CONTINUUM_FRACTION, robust_flex.GAMMA_FACTOR, robust_flex.OBSERVER_FACTOR = rule
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
-    ap.add_argument("--map", type=Path, help="a finished run of campaigns/robustness/bench_rod.toml")
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--map", type=Path, help="a finished run of campaigns/robustness/bench_rod.toml")
+    mode.add_argument("--design", action="store_true")
     args = ap.parse_args()
-    bench_map(args.map) if args.map else still()
+    bench_map(args.map) if args.map else design() if args.design else still()
