@@ -1,6 +1,6 @@
 """Measure the bench-rod tables of "Sinusoidal disturbances" in docs/analysis.md.
 
-    python docs/scripts/forced_response.py [--map RESULTS | --design]
+    python docs/scripts/forced_response.py [--map RESULTS | --design | --check]
 
 robust_flex on the bench rod (N = 5, h = 1e-3 s, one sample of delay, the tendon drive, the
 sensor's 300 rad/s low-pass and encoder, theta only) with the reference held still, both tip forces
@@ -12,7 +12,9 @@ robust_flex cells at 1 x the targets without theta noise) at t* and at 3 s, agai
 robust_flex's rule with its three factors swept (the continuum fraction, gamma / omega_c, the
 observer's poles / omega_c), for each of h = 1e-3 and 1e-4 s and the sensor at 300 and 1000 rad/s,
 the three loops with the farthest wall (the worse of t* and 3 s) among those that decay at 1/s or
-faster (rho < e^-h).
+faster (rho < e^-h). With --check: the analysis's walls of the forces of `bench_rod.py --limits`
+(case 3, h = 1e-3 s, theta noise), and runs of the rule and of the farthest wall at h = 1e-3 s (3 s,
+cases 1-3 and case 3 under 0.2-0.6 x the targets) beside the analysis's wall.
 """
 
 from __future__ import annotations
@@ -104,10 +106,41 @@ def design() -> None:
         robust_flex.CONTINUUM_FRACTION, robust_flex.GAMMA_FACTOR, robust_flex.OBSERVER_FACTOR = rule
 
 
+def check() -> None:
+    base = [*ROD[:11], "sim.duration=3.0", "disturbances.theta_noise=1e-4"]
+    print("| on case 3, with θ noise and encoder | the wall at t*, at 3 s |")
+    print("|---|---|")
+    for name, comp in (("respiration 0.2 N", 'resp={kind="tip_sine", amplitude=0.2, frequency=0.25}'),
+                       ("heartbeat 0.05 N", 'heart={kind="tip_sine", amplitude=0.05, frequency=1.2}'),
+                       ("heartbeat 0.1 N", 'heart={kind="tip_sine", amplitude=0.1, frequency=1.2}')):
+        sc = paper_case(3).with_overrides([*base, f"disturbances.components.{comp}"])
+        print(f"| {name} | {analyze(sc).force_scale:.3g} ×, {analyze(sc, at=3.0).force_scale:.3g} × |", flush=True)
+    print()
+    print("| fraction, γ/ω_c, ω_o/ω_c | case | × the targets | the wall at t*, at 3 s | run | min margin [mrad] "
+          "| torque_hf_rms_1, _2 [N·m] |")
+    print("|---|---|---|---|---|---|---|")
+    rule = robust_flex.CONTINUUM_FRACTION, robust_flex.GAMMA_FACTOR, robust_flex.OBSERVER_FACTOR
+    try:
+        for factors in (rule, (0.8, 1.5, 2.0)):
+            robust_flex.CONTINUUM_FRACTION, robust_flex.GAMMA_FACTOR, robust_flex.OBSERVER_FACTOR = factors
+            for case, k in ((1, 0.0), (2, 0.0), (3, 0.0), (3, 0.2), (3, 0.3), (3, 0.4), (3, 0.5), (3, 0.6)):
+                sc = paper_case(case).with_overrides([*base, *(_forces(k) if k else [])])
+                r = simulate(sc)
+                m = r.metrics()
+                # the wall in multiples of the targets (the analysis's factor is on this run's k x them)
+                walls = f"{analyze(sc).force_scale * k:.3g} ×, {analyze(sc, at=3.0).force_scale * k:.3g} ×" if k else ""
+                print(f"| {', '.join(f'{x:g}' for x in factors)} | {case} | {k:g} | {walls} | {r.status} "
+                      f"| {1e3 * min(m['min_margin_1'], m['min_margin_2']):.3g} "
+                      f"| {m['torque_hf_rms_1']:.3g}, {m['torque_hf_rms_2']:.3g} |", flush=True)
+    finally:
+        robust_flex.CONTINUUM_FRACTION, robust_flex.GAMMA_FACTOR, robust_flex.OBSERVER_FACTOR = rule
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     mode = ap.add_mutually_exclusive_group()
     mode.add_argument("--map", type=Path, help="a finished run of campaigns/robustness/bench_rod.toml")
     mode.add_argument("--design", action="store_true")
+    mode.add_argument("--check", action="store_true")
     args = ap.parse_args()
-    bench_map(args.map) if args.map else design() if args.design else still()
+    bench_map(args.map) if args.map else design() if args.design else check() if args.check else still()
