@@ -8,7 +8,8 @@
   and the paper's cases by name, importable without numba, pandas or fmpy
 - :mod:`engine`, :mod:`simulate` — the sampled-data masters (compiled fast path, plain fmpy path)
 - :mod:`metrics`, :mod:`result` — what a run measured, and the Result object
-- :mod:`analyze` — the sampled loop linearised: spectral radius, dominant mode, delay margin
+- :mod:`analyze` — the sampled loop linearised: spectral radius, dominant mode, delay margin;
+  :mod:`forced_response` — its steady response to sinusoidal forces, placed in the tube
 """
 
 from typing import TYPE_CHECKING

@@ -33,10 +33,9 @@ from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg
-import scipy.optimize
 import threadpoolctl
 
-from . import delay_roots, engine, fmu_session, law, plugins, robust_flex, stiff
+from . import delay_roots, engine, fmu_session, forced_response, law, plugins, stiff
 from .controller import Controller
 from .layouts import FLEX_MAX_DELAY, FlexMemory, Law, Memory, Param
 from .scenario import Scenario
@@ -55,9 +54,6 @@ REST_ITERATIONS = 30
 
 # The laws whose feedback scales with the prescribed-time gain mu (the rest have none to freeze)
 _MU_LAWS = (Law.proposed, Law.no_rl, Law.no_tube, Law.robust)
-# The laws that act on the logit z = ln(eps/(1 - eps)) of the error's place in the tube; robust_flex
-# continues it by its tangent beyond EPS_LINEAR; the rest act on the error itself.
-_LOGIT_LAWS = (Law.proposed, Law.no_rl, Law.const_mu, Law.robust)
 
 
 @dataclass(frozen=True)
@@ -253,67 +249,18 @@ def _forced(loop: _LoopAt, prep: engine.Prepared, t: float) -> _Forced:
     if loop.rho >= 1.0:
         return _Forced((math.nan, math.nan), (math.nan, math.nan), (w1, w2), math.nan)
     peak = np.zeros(2)
-    phasors = _sinusoids(prep.dist)
+    phasors = forced_response.sinusoids(prep.dist)
     if phasors:
         for b in loop.blocks:
-            peak = np.maximum(peak, _forced_peak(b, loop.period, prep.dist.delay, prep.h, phasors))
+            peak = np.maximum(peak, forced_response.peak(closed_loop(b, prep.dist.delay), loop.period.gamma_d,
+                                                         loop.period.c_theta, prep.h, phasors))
     kind = int(prep.cp[Param.law])
-    reach = TANGENT_REACH if kind == Law.robust_flex else LOGIT_PEAK if kind in _LOGIT_LAWS else 0.5
+    reach = forced_response.reach(kind)
     p1, p2 = float(peak[0]), float(peak[1])
     scale = min((reach * 2.0 * w / p if p > 0.0 else math.inf) for p, w in ((p1, w1), (p2, w2)))
-    return _Forced((p1, p2), (_offset(p1 / (2.0 * w1), kind) * 2.0 * w1, _offset(p2 / (2.0 * w2), kind) * 2.0 * w2),
+    offset = forced_response.offset
+    return _Forced((p1, p2), (offset(p1 / (2.0 * w1), kind) * 2.0 * w1, offset(p2 / (2.0 * w2), kind) * 2.0 * w2),
                    (w1, w2), scale)
-
-
-def _sinusoids(dist) -> dict[float, np.ndarray]:
-    """The scenario's sinusoidal torques and tip forces as complex amplitudes over the plant's
-    disturbance inputs (d1, d2, F_x, F_z), summed per frequency [Hz]: components of one frequency
-    add with their phases."""
-    out: dict[float, np.ndarray] = {}
-    for joint, amplitude, f, phase in dist.sines:
-        v = out.setdefault(float(f), np.zeros(engine.N_DISTURBANCES, dtype=complex))
-        v[int(joint) - 1] += amplitude * cmath.exp(1j * phase)
-    for x, z, amplitude, f, phase in dist.tip_sines:
-        v = out.setdefault(float(f), np.zeros(engine.N_DISTURBANCES, dtype=complex))
-        v[2:] += amplitude * cmath.exp(1j * phase) * np.array([x, z])
-    return out
-
-
-def _forced_peak(b: Blocks, period: Period, delay: int, h: float, phasors: dict[float, np.ndarray]) -> np.ndarray:
-    """Per joint, the sum over frequencies of |theta_i|'s steady amplitude: the peak the sum of
-    sinusoids of different frequencies reaches (their phases drift through every alignment)."""
-    a = closed_loop(b, delay)
-    n = b.phi.shape[0]
-    peak = np.zeros(2)
-    for f, v in phasors.items():
-        z = cmath.exp(2j * math.pi * f * h)
-        rhs = np.zeros(a.shape[0], dtype=complex)
-        rhs[:n] = period.gamma_d @ v
-        x = np.linalg.solve(z * np.eye(a.shape[0]) - a, rhs)
-        peak += np.abs(period.c_theta @ x[:n])
-    return peak
-
-
-def _logit_balance(o: float) -> float:
-    """z/r of the logit at the offset o from the tube's centre, in tube widths: (1/4 - o^2) ln((1/2 + o)/(1/2 - o))."""
-    return (0.25 - o * o) * math.log((0.5 + o) / (0.5 - o))
-
-
-LOGIT_PEAK = _logit_balance(0.5 - robust_flex.EPS_LINEAR)   # 0.2236 tube widths, at eps = EPS_LINEAR
-TANGENT_REACH = LOGIT_PEAK + robust_flex.EPS_LINEAR          # robust_flex's z/r at the wall
-
-
-def _offset(q: float, kind: int) -> float:
-    """The offset from the tube's centre (in tube widths) at which the law's transformation balances
-    the linear loop's error q (in tube widths): z(e)/r(e) = q, the quasi-static balance of an
-    acceleration error (docs/controller.md); inf where the transformation cannot (a logit's z/r
-    peaks at LOGIT_PEAK)."""
-    if kind not in _LOGIT_LAWS and kind != Law.robust_flex:
-        return q
-    inner = 0.5 - robust_flex.EPS_LINEAR
-    if q <= LOGIT_PEAK:
-        return scipy.optimize.brentq(lambda o: _logit_balance(o) - q, 0.0, inner, xtol=1e-14) if q > 0 else 0.0
-    return inner + (q - LOGIT_PEAK) if kind == Law.robust_flex else math.inf
 
 
 @_one_blas_thread

@@ -312,7 +312,8 @@ def test_the_forced_response_is_the_runs_steady_sinusoid_through_the_transformat
 
 
 def test_the_transformations_balance_and_reach():
-    from crtube.controller.analyze import LOGIT_PEAK, TANGENT_REACH, _offset
+    from crtube.controller.forced_response import LOGIT_PEAK, TANGENT_REACH
+    from crtube.controller.forced_response import offset as _offset
     from crtube.controller.layouts import Law
     from crtube.controller.robust_flex import EPS_LINEAR
     assert LOGIT_PEAK == pytest.approx(0.22387, abs=1e-5) and TANGENT_REACH == pytest.approx(LOGIT_PEAK + EPS_LINEAR)
