@@ -106,6 +106,7 @@ def _row(run: spec.Run, planned: _Planned, outcome: RunOutcome, campaign: spec.C
            "noise_seed": identity.noise_seed(outcome.run_id), "crtube_version": identity.versions()["crtube"],
            "fmu_checksum": identity.fmu_checksum(), "code_checksum": identity.code_checksum(),
            "campaign": campaign.name, "zip": run.zip_label, "small_signal_rho": metrics.get("small_signal_rho"),
+           "force_scale": metrics.get("force_scale"),
            **_law_columns(outcome)}
     flatten("", run.tables if run.scenario is None else identity.scenario_key(run.scenario, planned.inputs), row)
     # a run that did not complete reports no metric: none of them would describe it

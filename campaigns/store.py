@@ -62,8 +62,9 @@ RUN_COLUMNS: dict[str, tuple[str, str]] = {
     "worker_pid": ("int", "1"), "noise_seed": ("int", "1"), "crtube_version": ("str", ""),
     "fmu_checksum": ("str", ""), "code_checksum": ("str", ""), "campaign": ("str", ""), "zip": ("str", ""),
     "law_path": ("str", ""), "law_package": ("str", ""), "law_package_version": ("str", ""), "law_version": ("str", ""),
-    # crtube analyze's spectral radius of the run's sampled loop, computed before it ran (nan: not analysable)
-    "small_signal_rho": ("float", "1"),
+    # crtube analyze's spectral radius of the run's sampled loop, computed before it ran (nan: not
+    # analysable), and the factor on its sinusoidal disturbances at which the error reaches the wall
+    "small_signal_rho": ("float", "1"), "force_scale": ("float", "1"),
     **METRICS,
 }
 

@@ -44,7 +44,7 @@ class RunOutcome:
     index: int
     status: Status
     message: str
-    metrics: dict = field(default_factory=dict)  # the run's metrics (controller.metrics.METRICS), t_reached, small_signal_rho
+    metrics: dict = field(default_factory=dict)  # the run's metrics (controller.metrics.METRICS), t_reached, small_signal_rho, force_scale
     wall_time: float | None = None               # [s] the run took in its worker
     pid: int | None = None                       # of the worker
     fmu_checksum: str | None = None              # the build the worker ran
@@ -70,7 +70,7 @@ def run_task(task: Task) -> tuple[RunOutcome, list | None]:
     ``failed`` outcome with its message, and one that is the environment's fault (environment_fault)
     says so in ``fault``: such an outcome is never journaled."""
     from crtube.controller import simulate
-    from crtube.controller.analyze import small_signal_rho
+    from crtube.controller.analyze import predictions
     started = time.perf_counter()
     data = law = law_path = fault = None
     ran = False
@@ -86,10 +86,10 @@ def run_task(task: Task) -> tuple[RunOutcome, list | None]:
             message = f"this worker's plug-in law is {_show(law)}, the run was planned with {_show(task.law)}"
         else:
             ran = True
-            rho = small_signal_rho(task.scenario)  # the prediction, made before the run
+            predicted = predictions(task.scenario)  # made before the run
             result = simulate(task.scenario, noise_seed=identity.noise_seed(task.run_id), timeout=task.timeout)
             status, message, law_path = result.status, result.message, result.law_path
-            metrics = {**result.metrics(), "small_signal_rho": rho}
+            metrics = {**result.metrics(), "small_signal_rho": predicted.rho, "force_scale": predicted.force_scale}
             data = result.parquet_pieces() if task.record else None
     except Exception as exc:  # noqa: BLE001 -- a run that raises is recorded, never dropped
         last = traceback.extract_tb(exc.__traceback__)[-1]

@@ -263,17 +263,23 @@ def _forced(loop: _LoopAt, prep: engine.Prepared, t: float) -> _Forced:
                    (w1, w2), scale)
 
 
+class Prediction(NamedTuple):
+    rho: float          # Analysis.rho
+    force_scale: float  # Analysis.force_scale
+
+
 @_one_blas_thread
-def small_signal_rho(scenario: Scenario) -> float:
-    """``analyze(scenario).rho`` without the rest of the analysis (the delay margin's search, the
-    step check, the noise), or nan for a loop the analysis does not take (a controller FMU, a
-    plug-in law, a plant without a rest state to linearise): the prediction a campaign stores
-    beside each run."""
+def predictions(scenario: Scenario) -> Prediction:
+    """``analyze(scenario)``'s rho and force_scale without the rest of the analysis (the delay
+    margin's search, the step check, the noise), or nan for a loop the analysis does not take (a
+    controller FMU, a plug-in law, a plant without a rest state to linearise): the predictions a
+    campaign stores beside each run."""
     try:
         prep, point, rest, mus = _set_up(scenario, MU_POINTS)
-        return _linear_loop(prep, point, rest, mus, STEP).rho
+        loop = _linear_loop(prep, point, rest, mus, STEP)
+        return Prediction(loop.rho, _forced(loop, prep, point.t).force_scale)
     except (ValueError, RuntimeError, np.linalg.LinAlgError):
-        return math.nan
+        return Prediction(math.nan, math.nan)
 
 
 def _set_up(scenario: Scenario | dict, mu_points: int, at: float | None = None):

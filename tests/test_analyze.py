@@ -275,12 +275,17 @@ def test_the_spectral_radius_predicts_what_a_run_does():
     assert len(CELLS) >= 20 and not wrong
 
 
-def test_the_campaign_column_is_the_analysis_radius_and_nan_where_it_does_not_apply():
-    from crtube.controller.analyze import small_signal_rho
+def test_the_campaign_columns_are_the_analysis_radius_and_wall_and_nan_where_it_does_not_apply():
+    from crtube.controller.analyze import predictions
     sc = robust(1e-3, 1)
-    assert small_signal_rho(sc) == analyze(sc).rho
+    unstable = predictions(sc)
+    assert unstable.rho == analyze(sc).rho > 1 and math.isnan(unstable.force_scale)   # no forced response
+    assert predictions(robust(1e-3, 0)).force_scale == math.inf   # stable, and no sinusoid: no wall
     held = sc.with_overrides(["disturbances.u_max=1.0"])  # the actuators cannot hold the tube's centre
-    assert math.isnan(small_signal_rho(held))
+    assert all(math.isnan(x) for x in predictions(held))
+    forced = _heartbeat(2.0)
+    a = analyze(forced)
+    assert predictions(forced) == (a.rho, a.force_scale) and 0 < a.force_scale < math.inf
 
 
 # robust_flex on the paper plant holding y_r still: after the start's transient the error is the

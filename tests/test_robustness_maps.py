@@ -51,7 +51,9 @@ def test_quick_map_runs(quick):
     # the analysis' prediction beside every run that ran: the robust law's loop is stable at both h
     ran = runs[runs.status != "refused"]
     assert ran.small_signal_rho.notna().all() and (robust.small_signal_rho < 1).all()
-    assert refused.small_signal_rho.isna().all()
+    assert refused.small_signal_rho.isna().all() and refused.force_scale.isna().all()
+    # and its forced response: the robust law's wall far beyond every amplitude, the paper law's below the lost ones
+    assert (robust.force_scale > 1).all() and (lost.force_scale < 1).all()
 
 
 @pytest.mark.campaign
