@@ -375,19 +375,20 @@ class _PlantAtRest:
         st |= fns.set_time(comp, self.t)
         st |= fns.set_states(comp, self._x.ctypes.data, self.n)
         st |= fns.get_derivatives(comp, self._dx.ctypes.data, self.n)
-        # what the law reads: a sensor stage's outputs (its filter's lag is part of the loop), else the states
-        read = w.vr_m if w.sensed else w.vr_x
-        st |= fns.get_real(comp, read.ctypes.data, 4, self._y.ctypes.data)
-        st |= fns.get_real(comp, w.vr_x.ctypes.data, 2, self._y[4:].ctypes.data)
+        st |= fns.get_real(comp, w.vr_x.ctypes.data, 4, self._y.ctypes.data)
+        self._y[4:] = self._y[:2]
+        if w.sensed:  # the law reads the sensor stage's outputs: its filter's lag is part of the loop
+            st |= fns.get_real(comp, w.vr_m.ctypes.data, 4, self._y.ctypes.data)
         if st != 0:
             raise RuntimeError("crtube: analyze: the plant FMU refused a state near the operating point")
         return self._dx.copy(), self._y.copy()
 
-    def jacobian(self, xs: np.ndarray, u: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
-        """Central differences of (derivatives, outputs) in (states, torque, disturbances): two
-        matrices with n + 2 + N_DISTURBANCES columns. States, torques and forces bend on a scale of
-        1 (rad, rad/s, N.m, N)."""
-        z = np.concatenate([xs, u, self.d])
+    def jacobian(self, xs: np.ndarray, u: np.ndarray, step: float,
+                 disturbances: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Central differences of (derivatives, outputs) in (states, torque), and with
+        ``disturbances`` in the disturbances of t* too: two matrices with n + 2 (+ N_DISTURBANCES)
+        columns. States, torques and forces bend on a scale of 1 (rad, rad/s, N.m, N)."""
+        z = np.concatenate([xs, u, self.d] if disturbances else [xs, u])
         n = self.n
         jf = np.empty((n, z.size))
         jy = np.empty((6, z.size))
@@ -396,8 +397,8 @@ class _PlantAtRest:
             zp, zm = z.copy(), z.copy()
             zp[j] += dz
             zm[j] -= dz
-            fp, yp = self.evaluate(zp[:n], zp[n:n + 2], zp[n + 2:])
-            fm, ym = self.evaluate(zm[:n], zm[n:n + 2], zm[n + 2:])
+            fp, yp = self.evaluate(zp[:n], zp[n:n + 2], zp[n + 2:] if disturbances else None)
+            fm, ym = self.evaluate(zm[:n], zm[n:n + 2], zm[n + 2:] if disturbances else None)
             jf[:, j] = (fp - fm) / (2.0 * dz)
             jy[:, j] = (yp - ym) / (2.0 * dz)
         return jf, jy
@@ -446,7 +447,7 @@ class _PlantAtRest:
         step of dt is exactly linear in (x, u): RK4's x' = R(dt A) x + dt S(dt A) B u with
         R(Z) = I + Z + Z^2/2 + Z^3/6 + Z^4/24, S(Z) = I + Z/2 + Z^2/6 + Z^3/24; ROS2's two stages
         with W = A (stiff.ros2). ``substeps`` of them under the held torque compose."""
-        jf, jy = self.jacobian(self.xs, self.u, step)
+        jf, jy = self.jacobian(self.xs, self.u, step, disturbances=True)
         live, n = self.live, self.live.size
         # the torque and the disturbances (held over the period alike) as one input
         a, b = jf[np.ix_(live, live)], jf[live, self.n:]
