@@ -75,7 +75,8 @@ class Analysis:
     step_check: float         # |rho at CHECK_FACTOR x the difference steps - rho| / rho
     noise: tuple[float, float, float]  # per-sample std of the law's theta, omega input [rad, rad/s], encoder step [rad]
     torque_noise: tuple[float, float]  # stationary rms of u_i those make in the linear loop [N.m] (nan: rho >= 1)
-    # The scenario's sinusoidal disturbances (torques and tip forces), nan where rho >= 1:
+    # The scenario's sinusoidal disturbances (torques and tip forces), nan where rho >= 1 (an error of 0
+    # without any):
     forced_error: tuple[float, float]   # peak |theta_i - theta*_i| they make in the linear loop [rad]
     forced_offset: tuple[float, float]  # that peak through the law's transformation, from the tube's centre [rad] (inf: beyond its reach)
     half_width: tuple[float, float]     # the tube's half-width at t* [rad]
@@ -118,7 +119,7 @@ class Analysis:
                       f"as uniform noise, omega {self.noise[1]:.3g} rad/s): torque rms ({self.torque_noise[0]:.3g}, "
                       f"{self.torque_noise[1]:.3g}) N.m")]
         forced = []
-        if math.isnan(self.force_scale):
+        if math.isnan(self.force_scale) and math.isnan(self.forced_error[0]):
             forced = ["sinusoidal disturbances: no forced response (the loop is unstable)"]
         elif math.isfinite(self.force_scale):
             at = ", ".join("beyond the transformation's reach" if math.isinf(o) else f"{1e3 * o:.3g}"
@@ -246,10 +247,11 @@ def _forced(loop: _LoopAt, prep: engine.Prepared, t: float) -> _Forced:
     """The linear loop's steady response to the scenario's sinusoids, worst over the frozen mu, and
     where it puts the error in the tube (docs/analysis.md, "Sinusoidal disturbances")."""
     w1, w2 = (0.5 * float(law.bounds(prep.cp, i, t)[4]) for i in range(2))
-    if loop.rho >= 1.0:
-        return _Forced((math.nan, math.nan), (math.nan, math.nan), (w1, w2), math.nan)
-    peak = np.zeros(2)
     phasors = forced_response.sinusoids(prep.dist)
+    if loop.rho >= 1.0:  # no steady response; without a sinusoid, no forced error either
+        error = (math.nan, math.nan) if phasors else (0.0, 0.0)
+        return _Forced(error, error, (w1, w2), math.nan)
+    peak = np.zeros(2)
     if phasors:
         for b in loop.blocks:
             peak = np.maximum(peak, forced_response.peak(closed_loop(b, prep.dist.delay), loop.period.gamma_d,

@@ -347,3 +347,10 @@ def test_analyze_at_a_later_time_and_its_errors():
     assert bad.exit_code == 2 and bad.output.startswith("crtube: error: at: 0.1 s is before t*")
     none = json.loads(CliRunner().invoke(cli, ["analyze", "--case", "paper3", "--json"]).output)
     assert none["force_scale"] is None and none["forced_error"] == [0.0, 0.0]   # no sinusoid: no wall
+    # an unstable loop has no forced response, which is said only where there are sinusoids
+    unstable = ["analyze", "--case", "paper1", "--controller", "robust", "--set", "sim.h=1e-3",
+                "--set", "disturbances.delay_steps=1"]
+    assert "sinusoidal" not in CliRunner().invoke(cli, unstable).output
+    sine = 'disturbances.components.heart={kind="tip_sine", amplitude=1, frequency=1.2}'
+    assert CliRunner().invoke(cli, [*unstable, "--set", sine]).output.rstrip().endswith(
+        "sinusoidal disturbances: no forced response (the loop is unstable)")
