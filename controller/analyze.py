@@ -86,8 +86,14 @@ class Analysis:
     def stable(self) -> bool:
         return self.rho < 1.0
 
+    @property
+    def time_constant(self) -> float:
+        """[s] of the slowest mode, h/(-ln rho): the forced response is the steady state a run
+        reaches some of these after t* (inf: rho >= 1)."""
+        return self.h / -math.log(self.rho) if self.rho < 1.0 else math.inf
+
     def to_dict(self) -> dict:
-        """Plain values (JSON): the eigenvalue as [real, imaginary], a nan mu as None."""
+        """Plain values (JSON) with ``time_constant``: the eigenvalue as [real, imaginary], a nan mu as None."""
         d = dataclasses.asdict(self)
         d["eigenvalue"] = [self.eigenvalue.real, self.eigenvalue.imag]
         d["mu"] = None if math.isnan(self.mu) else self.mu
@@ -95,6 +101,7 @@ class Analysis:
         # JSON has no inf: an offset beyond the transformation's reach, a scale without sinusoids
         d["forced_offset"] = [None if math.isinf(x) else x for x in self.forced_offset]
         d["force_scale"] = None if math.isinf(self.force_scale) else self.force_scale
+        d["time_constant"] = None if math.isinf(self.time_constant) else self.time_constant
         return d
 
     def summary(self) -> str:
@@ -127,7 +134,8 @@ class Analysis:
             forced = [(f"sinusoidal disturbances: peak error ({1e3 * self.forced_error[0]:.3g}, "
                        f"{1e3 * self.forced_error[1]:.3g}) mrad in the linear loop, ({at}) mrad from the tube's centre "
                        f"through the law's transformation, in a half-width of ({1e3 * self.half_width[0]:.3g}, "
-                       f"{1e3 * self.half_width[1]:.3g}) mrad: the wall at {self.force_scale:.3g} x their amplitudes")]
+                       f"{1e3 * self.half_width[1]:.3g}) mrad: the wall at {self.force_scale:.3g} x their amplitudes, "
+                       f"in the steady state (the slowest mode's time constant {self.time_constant:.3g} s)")]
         return "\n".join([
             f"spectral radius: {self.rho:.{digits}g}{mu_text}",
             (f"dominant mode: {self.frequency:.4g} Hz, damping ratio {self.damping:.3g} "

@@ -331,6 +331,19 @@ def test_the_transformations_balance_and_reach():
     assert (0.25 - o * o) * math.log((0.5 + o) / (0.5 - o)) == pytest.approx(q, rel=1e-12)
 
 
+def test_the_forced_line_says_when_its_steady_state_comes():
+    # the quick robustness map's paper-law cell that holds a torque beyond its predicted wall: the
+    # loop's slowest mode outlasts the 0.75 s the run has after t*, so the run never sees the steady state
+    torque = 'disturbances.components.torque={kind="sine", amplitude=0.001, frequency=0.25, phase=0.0, joints=[1, 2]}'
+    sc = paper_case(1).with_overrides(["sim.h=1e-4", "sim.duration=1.0", torque])
+    a = analyze(sc)
+    assert a.force_scale < 1 and a.time_constant == pytest.approx(1e-4 / -math.log(a.rho), rel=1e-12)
+    assert a.time_constant > sc.sim["duration"] - a.t
+    assert a.summary().endswith(f"the wall at {a.force_scale:.3g} x their amplitudes, in the steady state "
+                                f"(the slowest mode's time constant {a.time_constant:.3g} s)")
+    assert a.to_dict()["time_constant"] == a.time_constant
+
+
 def test_analyze_at_a_later_time_and_its_errors():
     sc = paper_case(2).with_overrides(['controller.law="robust_flex"', "sim.h=1e-3"])
     late = analyze(sc, at=3.0)
@@ -347,6 +360,7 @@ def test_analyze_at_a_later_time_and_its_errors():
     assert bad.exit_code == 2 and bad.output.startswith("crtube: error: at: 0.1 s is before t*")
     none = json.loads(CliRunner().invoke(cli, ["analyze", "--case", "paper3", "--json"]).output)
     assert none["force_scale"] is None and none["forced_error"] == [0.0, 0.0]   # no sinusoid: no wall
+    assert d["time_constant"] == pytest.approx(1e-3 / -math.log(d["rho"]))
     # an unstable loop has no forced response, which is said only where there are sinusoids
     unstable = ["analyze", "--case", "paper1", "--controller", "robust", "--set", "sim.h=1e-3",
                 "--set", "disturbances.delay_steps=1"]
