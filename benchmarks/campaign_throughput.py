@@ -197,7 +197,7 @@ def breakdown(runs: int, duration: float, law: str, h: float) -> dict[str, tuple
             store.create("", {"name": "benchmark"})
             for t in tasks:
                 clock = _Clock()
-                result = simulate_prepared(engine.Prepared(t.scenario, identity.noise_seed(t.run_id)), "fast")
+                result = simulate_prepared(engine.Prepared(t.scenario), "fast")
                 simulated = clock()
                 data = result.parquet_pieces()
                 encoded = clock()

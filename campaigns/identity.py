@@ -4,7 +4,7 @@ run_id = SHA-256 of the canonical resolved scenario (a user table's, plant FMU's
 FMU's content, not its path), the built-in FMU's content checksum and crtube's code checksum (which
 covers the rod plant's sources, so planning never builds it), and for a plug-in law
 its identity (package, package version, the law's declared version). An edited install therefore never
-resumes into runs of another build. The noise seed derives from the run id.
+resumes into runs of another build. The noise is not in it: a run draws from its scenario's sim.seed.
 
 ``inputs`` are the user's files a run reads (plant FMU, controller FMU, reference table) by
 content: the run id is made from them when the campaign is planned, and the worker hashes them
@@ -28,7 +28,7 @@ from crtube.fmu.fmu_file import resolve_path
 from crtube.fmu.provenance import git_state
 
 __all__ = ["build", "code_checksum", "fmu_checksum", "git_state", "input_paths", "inputs", "law_identity",
-           "noise_seed", "run_id", "scenario_id", "scenario_key", "versions"]
+           "run_id", "scenario_id", "scenario_key", "versions"]
 
 # the fields of a scenario that name a file the run reads, and the key of its checksum in scenario_key
 INPUT_FIELDS = ("plant.fmu", "controller.fmu", "reference.path")
@@ -123,10 +123,6 @@ def run_id(scenario, checksums: dict[str, str] | None = None) -> str:
         ident["law"] = law
     payload = _canonical(ident)
     return sha256(payload)[:20]
-
-
-def noise_seed(rid: str) -> int:
-    return int(rid[:15], 16)
 
 
 @functools.cache

@@ -103,7 +103,7 @@ def _row(run: spec.Run, planned: _Planned, outcome: RunOutcome, campaign: spec.C
            "status": str(status), "valid": status.completed, "message": " ".join(str(outcome.message).split()),
            "t_reached": metrics.get("t_reached"), "t_first_violation": metrics.get("t_first_violation"),
            "wall_time": outcome.wall_time, "worker_pid": outcome.pid,
-           "noise_seed": identity.noise_seed(outcome.run_id), "crtube_version": identity.versions()["crtube"],
+           "crtube_version": identity.versions()["crtube"],
            "fmu_checksum": identity.fmu_checksum(), "code_checksum": identity.code_checksum(),
            "campaign": campaign.name, "zip": run.zip_label, "small_signal_rho": metrics.get("small_signal_rho"),
            "force_scale": metrics.get("force_scale"),

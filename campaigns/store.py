@@ -59,7 +59,7 @@ RUN_COLUMNS: dict[str, tuple[str, str]] = {
     "run_id": ("str", ""), "scenario_id": ("str", ""), "index": ("int", "1"), "status": ("str", ""),
     "valid": ("bool", ""), "message": ("str", ""), "t_reached": ("float", "s"),
     "t_first_violation": ("float", "s"), "wall_time": ("float", "s"),
-    "worker_pid": ("int", "1"), "noise_seed": ("int", "1"), "crtube_version": ("str", ""),
+    "worker_pid": ("int", "1"), "crtube_version": ("str", ""),
     "fmu_checksum": ("str", ""), "code_checksum": ("str", ""), "campaign": ("str", ""), "zip": ("str", ""),
     "law_path": ("str", ""), "law_package": ("str", ""), "law_package_version": ("str", ""), "law_version": ("str", ""),
     # crtube analyze's spectral radius of the run's sampled loop, computed before it ran (nan: not

@@ -87,7 +87,7 @@ def run_task(task: Task) -> tuple[RunOutcome, list | None]:
         else:
             ran = True
             predicted = predictions(task.scenario)  # made before the run
-            result = simulate(task.scenario, noise_seed=identity.noise_seed(task.run_id), timeout=task.timeout)
+            result = simulate(task.scenario, timeout=task.timeout)
             status, message, law_path = result.status, result.message, result.law_path
             metrics = {**result.metrics(), "small_signal_rho": predicted.rho, "force_scale": predicted.force_scale}
             data = result.parquet_pieces() if task.record else None

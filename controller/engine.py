@@ -48,7 +48,7 @@ CLOCK_MONOTONIC = 1
 class Prepared:
     """A scenario resolved into the arrays the compiled loops take."""
 
-    def __init__(self, sc: Scenario, noise_seed: int | None = None):
+    def __init__(self, sc: Scenario):
         from . import disturbances
         self.scenario = sc
         self.ref = references.build(sc.reference, sc.base_dir)
@@ -66,8 +66,7 @@ class Prepared:
         self.rec_every = max(1, round(sim["record_every"] / self.h))
         self.substeps = int(sim["substeps"])
         self.neurons = int(sc.controller["neurons"])
-        self.dist = disturbances.build(sc.disturbances, sc.sim["seed"] if noise_seed is None else noise_seed,
-                                       self.n_steps * self.h, sc.sensor)
+        self.dist = disturbances.build(sc.disturbances, sc.sim["seed"], self.n_steps * self.h, sc.sensor)
         self.x0 = np.array([*sc.initial["theta"], *sc.initial["omega"]], dtype=float)
         self.e0 = sc.initial_error(at_start)
         self.interface = sim["interface"]

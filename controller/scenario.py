@@ -227,7 +227,7 @@ FIELDS: tuple[Field, ...] = (
           "Rosenbrock, for stiff plants); auto: ros2 on the rod plant, rk4 otherwise", choices=("auto", "rk4", "ros2")),
     Field(S, "method", CHOICE, None, "fast", "fast: the compiled loop; fmpy: the same through fmpy; continuous: "
           "one ODE", choices=METHODS),
-    Field(S, "seed", WHOLE, None, 0, "seed of the noise sources (a campaign derives each run's from its id)",
+    Field(S, "seed", WHOLE, None, 0, "seed of the noise sources (a campaign's runs too: replicates are a sim.seed axis)",
           ge=0, le=MAX_SEED),
 )
 del C, D, S

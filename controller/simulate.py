@@ -20,14 +20,13 @@ START_TOLERANCE = 1e-12
 
 
 def simulate(scenario: Scenario | dict, *, method: str | None = None, duration: float | None = None,
-             noise_seed: int | None = None, timeout: float | None = None) -> Result:
+             timeout: float | None = None) -> Result:
     """Run one scenario.
 
     ``method`` (default: the scenario's ``sim.method``, itself ``"fast"``): ``"fast"`` (the
     compiled sampled-data loop), ``"fmpy"`` (the same loop through fmpy's Python API: slow, the
     reference path) or ``"continuous"`` (the loop as one ODE, no sampling). ``duration``
-    shortens the run without changing anything else; ``noise_seed`` replaces ``sim.seed`` as
-    the seed of every noise source (campaigns derive it from the run id). ``timeout`` [s] is the
+    shortens the run without changing anything else. ``timeout`` [s] is the
     run's wall-time budget, counted from the start of its loop (compilation excluded); a run past
     it stops with status ``timeout``. Never raises for a run that diverges, leaves the tube or
     runs out of time: the Result carries the status."""
@@ -37,7 +36,7 @@ def simulate(scenario: Scenario | dict, *, method: str | None = None, duration: 
         raise ValueError(f"method: {method!r} is not one of {', '.join(METHODS)}")
     if duration is not None:
         sc = sc.with_overrides([f"sim.duration={float(duration)!r}"])
-    return run(engine.Prepared(sc, noise_seed), method, timeout)
+    return run(engine.Prepared(sc), method, timeout)
 
 
 def run(prep: engine.Prepared, method: str, timeout: float | None = None) -> Result:

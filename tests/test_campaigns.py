@@ -20,6 +20,7 @@ from crtube.campaigns import executor, identity, load, parse, plan, run, status
 from crtube.campaigns.store import TIMING_COLUMNS
 from crtube.campaigns.task import Task
 from crtube.cli.main import cli
+from crtube.controller import simulate
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -151,6 +152,20 @@ def test_two_workers_give_bitwise_the_same_dataset(tmp_path, small_reference):
     for k in got:
         pd.testing.assert_frame_equal(got[k], small_reference[1][k])
     assert out.runs["worker_pid"].nunique() == 2
+
+
+def test_a_runs_noise_is_its_scenarios_own_and_a_seed_axis_replicates_it(tmp_path, small_reference):
+    # the campaign seeds no noise of its own: each cell is simulate() of its scenario, bit for bit,
+    # so two builds, or two laws, of one cell draw the same noise, and only sim.seed changes it
+    rows = small_reference[0].set_index("run_id")
+    for r in load(write(tmp_path, SMALL)).runs:
+        alone = simulate(r.scenario).metrics()
+        row = rows.loc[identity.run_id(r.scenario)]
+        shared = [k for k in alone if k in row]
+        assert len(shared) > 10
+        assert all(row[k] == alone[k] or (pd.isna(row[k]) and pd.isna(alone[k])) for k in shared), r.index
+    by_cell = rows.groupby(["controller.law", "controller.Tp"])["torque_tv_1"].nunique()
+    assert (by_cell == 2).all()
 
 
 @pytest.mark.campaign

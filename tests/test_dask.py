@@ -414,7 +414,6 @@ def test_a_worker_whose_fmu_returned_fatal_is_restarted_by_its_nanny_and_the_nex
     assert not after_fatal.exists(), after_fatal.read_text()
     assert fatal.worker_pid.nunique() == 3
     for run_id, row in sound.iterrows():
-        alone = simulate(next(c.scenario for c in load(campaign_file).runs if identity.run_id(c.scenario) == run_id),
-                         noise_seed=identity.noise_seed(run_id))
+        alone = simulate(next(c.scenario for c in load(campaign_file).runs if identity.run_id(c.scenario) == run_id))
         assert (row.status, row.message, row.t_reached) == (alone.status.value, alone.message,
                                                             alone.metrics()["t_reached"])

@@ -347,7 +347,7 @@ def test_a_worker_whose_fmu_returned_fatal_is_replaced_and_the_next_runs_are_una
     assert fatal.worker_pid.nunique() == 3  # each in a worker of its own: replaced after each
     by_id = {identity.run_id(r.scenario): r.scenario for r in campaign.runs}
     for run_id, row in sound.iterrows():
-        alone = simulate(by_id[run_id], noise_seed=identity.noise_seed(run_id))
+        alone = simulate(by_id[run_id])
         assert (row.status, row.message) == (alone.status.value, alone.message)
         m = alone.metrics()
         for key in ("t_reached", "tube_violations", "rms_e1"):
