@@ -89,8 +89,10 @@ class Analysis:
     @property
     def time_constant(self) -> float:
         """[s] of the slowest mode, h/(-ln rho): the forced response is the steady state a run
-        reaches some of these after t* (inf: rho >= 1)."""
-        return self.h / -math.log(self.rho) if self.rho < 1.0 else math.inf
+        reaches some of these after t* (inf: rho >= 1; 0: a deadbeat loop, rho = 0)."""
+        if not self.rho < 1.0:
+            return math.inf
+        return self.h / -math.log(self.rho) if self.rho > 0.0 else 0.0
 
     def to_dict(self) -> dict:
         """Plain values (JSON) with ``time_constant``: the eigenvalue as [real, imaginary], a nan mu as None."""

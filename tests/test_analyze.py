@@ -3,6 +3,7 @@ against a closed form, its plant step against RK4 of the FMU, and its verdict ag
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -342,6 +343,8 @@ def test_the_forced_line_says_when_its_steady_state_comes():
     assert a.summary().endswith(f"the wall at {a.force_scale:.3g} x their amplitudes, in the steady state "
                                 f"(the slowest mode's time constant {a.time_constant:.3g} s)")
     assert a.to_dict()["time_constant"] == a.time_constant
+    assert dataclasses.replace(a, rho=0.0).time_constant == 0.0   # deadbeat: no log of 0
+    assert dataclasses.replace(a, rho=1.0).to_dict()["time_constant"] is None
 
 
 def test_analyze_at_a_later_time_and_its_errors():
