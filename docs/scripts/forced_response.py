@@ -20,6 +20,7 @@ cases 1-3 and case 3 under 0.2-0.6 x the targets) beside the analysis's wall.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import itertools
 import math
 from pathlib import Path
@@ -80,17 +81,33 @@ def bench_map(results: Path) -> None:
           f"joint 2 {q[:, 1].min():.3f}-{q[:, 1].max():.3f}")
 
 
+RULE = ("CONTINUUM_FRACTION", "GAMMA_FACTOR", "OBSERVER_FACTOR")  # robust_flex's rule factors swept
+
+
+@contextlib.contextmanager
+def rule_factors():
+    """(the rule's factors, a setter of them): the setter's values hold until the block ends."""
+    rule = tuple(getattr(robust_flex, name) for name in RULE)
+
+    def set_factors(values) -> None:
+        for name, value in zip(RULE, values, strict=True):
+            setattr(robust_flex, name, value)
+    try:
+        yield rule, set_factors
+    finally:
+        set_factors(rule)
+
+
 def design() -> None:
     print("| h [s] | ω_f [rad/s] | fraction, γ/ω_c, ω_o/ω_c | ω_c [1/s] (limit) | ρ | the wall at t*, at 3 s |")
     print("|---|---|---|---|---|---|")
     base = [*ROD[:11], "sim.duration=3.0", "disturbances.theta_noise=1e-4", *_forces(1.0)]
-    rule = robust_flex.CONTINUUM_FRACTION, robust_flex.GAMMA_FACTOR, robust_flex.OBSERVER_FACTOR
-    try:
+    with rule_factors() as (rule, set_factors):
         for h, wf in itertools.product((1e-3, 1e-4), (300, 1000)):
             found = []
             for factors in itertools.product((0.4, 0.5, 0.6, 0.7, 0.8, 1.0, 1.2), (0.5, 1.0, 1.5, 2.0, 3.0),
                                              (1.5, 2.0, 3.0, 4.0, 6.0)):
-                robust_flex.CONTINUUM_FRACTION, robust_flex.GAMMA_FACTOR, robust_flex.OBSERVER_FACTOR = factors
+                set_factors(factors)
                 sc = paper_case(3).with_overrides([*base, f"sim.h={h}", f"sensor.omega_f={wf}"])
                 a = analyze(sc)
                 if a.rho < math.exp(-h):
@@ -102,8 +119,6 @@ def design() -> None:
             for _, t0, t3, (frac, g, o), d, rho, is_rule in shown:
                 print(f"| {h:g} | {wf} | {frac:g}, {g:g}, {o:g}{' (the rule)' if is_rule else ''} | {d.mu:.3g} ({d.limit}) "
                       f"| {rho:.4f} | {t0:.3g} ×, {t3:.3g} × |", flush=True)
-    finally:
-        robust_flex.CONTINUUM_FRACTION, robust_flex.GAMMA_FACTOR, robust_flex.OBSERVER_FACTOR = rule
 
 
 def check() -> None:
@@ -119,10 +134,9 @@ def check() -> None:
     print("| fraction, γ/ω_c, ω_o/ω_c | case | × the targets | the wall at t*, at 3 s | run | min margin [mrad] "
           "| torque_hf_rms_1, _2 [N·m] |")
     print("|---|---|---|---|---|---|---|")
-    rule = robust_flex.CONTINUUM_FRACTION, robust_flex.GAMMA_FACTOR, robust_flex.OBSERVER_FACTOR
-    try:
+    with rule_factors() as (rule, set_factors):
         for factors in (rule, (0.8, 1.5, 2.0)):
-            robust_flex.CONTINUUM_FRACTION, robust_flex.GAMMA_FACTOR, robust_flex.OBSERVER_FACTOR = factors
+            set_factors(factors)
             for case, k in ((1, 0.0), (2, 0.0), (3, 0.0), (3, 0.2), (3, 0.3), (3, 0.4), (3, 0.5), (3, 0.6)):
                 sc = paper_case(case).with_overrides([*base, *(_forces(k) if k else [])])
                 r = simulate(sc)
@@ -132,8 +146,6 @@ def check() -> None:
                 print(f"| {', '.join(f'{x:g}' for x in factors)} | {case} | {k:g} | {walls} | {r.status} "
                       f"| {1e3 * min(m['min_margin_1'], m['min_margin_2']):.3g} "
                       f"| {m['torque_hf_rms_1']:.3g}, {m['torque_hf_rms_2']:.3g} |", flush=True)
-    finally:
-        robust_flex.CONTINUUM_FRACTION, robust_flex.GAMMA_FACTOR, robust_flex.OBSERVER_FACTOR = rule
 
 
 if __name__ == "__main__":
