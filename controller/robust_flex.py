@@ -17,7 +17,8 @@ robot: a delayed, filtered, quantised measurement of theta alone (docs/controlle
 - On a tendon drive (a first-order lag T_a from command to torque), the drive inverted from the
   law's own model of it: mostly (DRIVE_MEAN) the command whose torque averages the law's torque
   over the period, which is what the law's step and its model of the hold assume; and limited to
-  what the tendons deliver (``pair_capacity``), so that model stays true of the drive.
+  what the tendons deliver (``pair_capacity``) and to within a fifth of it of the drive's present
+  torque (``deliverable``), so that model stays true of the drive.
 
 The gains come from ``design`` (Python, when the scenario is resolved), the step from ``control``
 (numba), which every loop calls for this law; its memory is layout FlexMemory after the weights.
@@ -53,6 +54,13 @@ OBSERVER_FACTOR = 3.0    # the observer's poles at OBSERVER_FACTOR omega_c (capp
 # -0.94 per sample at T_a = 5 h), the rest of the one whose torque reaches it at the period's end
 # (no ringing, but half a period of lag the step does not see): the ringing falls to -0.70 per sample
 DRIVE_MEAN = 0.75
+# The inversion's gain, about 1.75 T_a/h, turns a step of the law's torque (at t = 0, at a corner of the
+# reference) into a command that many times larger for one sample (88 x at T_a = 50 h, up to a pair's
+# whole capacity) and rings after it, at -0.70 per sample. Each command stays within OVERDRIVE x a pair's
+# capacity of the torque the drive gives (its torque then moves at most OVERDRIVE pair/T_a per second),
+# so such a step is spread over a few samples, while steady tracking, whose commands stay far inside
+# it, is inverted whole
+OVERDRIVE = 0.2
 # The error transformation's logit ends where eps (1 - eps) ln(eps/(1 - eps)) peaks in size (the
 # root of (1 - 2 eps) ln(eps/(1 - eps)) + 1 = 0), and continues by its tangent beyond (law.transform)
 EPS_LINEAR = 0.17604088548519864
@@ -184,13 +192,17 @@ def _beyond(p1, p2, w1, w2):
 
 
 @hot
-def deliverable(c1, c2, pair):
-    """The joint torques (c1, c2) limited to what the tendons deliver: section 2's pair carries c2,
-    section 1's the difference c1 - c2 (joint 1's torque is both pairs'), each at most ``pair``
-    in size (0: no limit). The drive clamps each pair so; the law, by doing it first, keeps its
-    model of the drive true."""
+def deliverable(c1, c2, g1, g2, pair):
+    """The joint commands (c1, c2) limited to what the tendons deliver, the drive's torques being
+    (g1, g2): each command within OVERDRIVE x ``pair`` of its joint's torque, and then section 2's
+    pair carrying c2, section 1's the difference c1 - c2 (joint 1's torque is both pairs'), each
+    at most ``pair`` in size (0: no limit). The drive clamps each pair so; the law, by doing it
+    first, keeps its model of the drive true."""
     if pair <= 0.0:
         return c1, c2
+    over = OVERDRIVE * pair
+    c1 = g1 + min(max(c1 - g1, -over), over)
+    c2 = g2 + min(max(c2 - g2, -over), over)
     p1 = min(max(c1 - c2, -pair), pair)
     p2 = min(max(c2, -pair), pair)
     return p1 + p2, p2
@@ -301,7 +313,7 @@ def control(cp, mp, h, t, th, om, yr, dyr, ddyr, mem, phi, rates, mon, learn, u_
         g1, g2 = mem[base + FlexMemory.drive1], mem[base + FlexMemory.drive2]
         lm, le = DRIVE_MEAN / (1.0 - kappa), (1.0 - DRIVE_MEAN) / (1.0 - beta)
         c1, c2 = deliverable(lm * (u1 - kappa * g1) + le * (u1 - beta * g1),
-                             lm * (u2 - kappa * g2) + le * (u2 - beta * g2), cp[Param.flex_pair])
+                             lm * (u2 - kappa * g2) + le * (u2 - beta * g2), g1, g2, cp[Param.flex_pair])
         c1, c2 = law.saturated(c1, c2, u_max)
         m1, m2 = c1 + (g1 - c1) * kappa, c2 + (g2 - c2) * kappa
         if learn:

@@ -217,17 +217,24 @@ def test_a_tendon_pair_s_capacity_is_where_the_drive_s_allocation_stops_being_ex
 
 def test_on_the_drive_the_law_commands_no_more_than_the_tendons_deliver():
     from crtube.controller.robust_flex import deliverable
-    assert deliverable(9.0, 1.0, 5.0) == (6.0, 1.0) and deliverable(-3.0, 7.0, 5.0) == (0.0, 5.0)
-    assert deliverable(30.0, -40.0, 0.0) == (30.0, -40.0)  # an ideal torque source: no limit
-    # at h = 1e-4 s the drive's inversion turns the torque's first step into commands far past the
-    # tendons' d T_max = 5 N.m per pair: they stop at it, joint 1 (both pairs) past 5 N.m
+    assert deliverable(9.0, 1.0, 8.5, 1.0, 5.0) == (6.0, 1.0) and deliverable(-3.0, 7.0, -3.0, 6.5, 5.0) == (0.0, 5.0)
+    assert deliverable(30.0, -40.0, 0.0, 0.0, 0.0) == (30.0, -40.0)  # an ideal torque source: no limit
+    # a command at most a fifth of a pair's capacity (1 N.m) from the drive's torque, then the pairs' limit
+    assert deliverable(4.0, -3.0, 1.0, -1.5, 5.0) == (2.0, -2.5)
+    assert deliverable(1.2, 0.3, 1.0, 0.0, 5.0) == (1.2, 0.3)
+    # at h = 1e-4 s the drive's inversion turns the torque's first step into commands many times
+    # the torque (88 x): they stop 1 N.m from the drive's torque, which the drive's own lag
+    # (T_a = 5 ms, from rest) gives again from the commands
     sc = paper_case(3).with_overrides([FLEX, 'plant.model="rod"', "plant.segments=5", "model.rho_l=0.0555",
                                        'drive.model="tendon"', "sensor.omega_f=300", "sim.h=1e-4",
-                                       "disturbances.delay_steps=1", "sim.duration=0.05"])
+                                       "disturbances.delay_steps=1", "sim.duration=0.05", "sim.record_every=1e-4"])
     assert sc.flex_design().pair == pytest.approx(5.0)
-    df = simulate(sc).to_pandas()
-    pairs = np.abs(np.column_stack([df["u1"] - df["u2"], df["u2"]]))
-    assert np.max(pairs) == pytest.approx(5.0) and np.max(np.abs(df["u1"])) > 5.5
+    c = simulate(sc).to_pandas()[["u1", "u2"]].to_numpy()
+    beta, g, over = np.exp(-1e-4 / 5e-3), np.zeros(2), []
+    for ck in c[:-1]:
+        over.append(np.abs(ck - g))
+        g = ck + (g - ck) * beta
+    assert np.max(over) == pytest.approx(1.0) and np.max(over) <= 1.0 + 1e-12
     low = sc.with_overrides(["drive.T0=450"])  # a pretension above T_max/2: 2 (T_max - T0) d = 1 N.m
     assert low.flex_design().pair == pytest.approx(1.0)
     assert paper_case(3).with_overrides([FLEX]).flex_design().pair == 0.0
