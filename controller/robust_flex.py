@@ -45,9 +45,11 @@ MODE_FACTOR = 6.0        # omega_c <= MODE_FACTOR x the design model's first mod
 # beyond the model's first it does not carry (its own second is a Rayleigh-Ritz upper bound, 57 %
 # above the damped rod's): the continuum's second mode is taken at CONTINUUM_RATIO x the first
 # (a uniform clamped-free beam's (4.694/1.875)^2), and the s-loop's pole mu + gamma = (1 +
-# GAMMA_FACTOR) omega_c kept at CONTINUUM_FRACTION of it
+# GAMMA_FACTOR) omega_c kept at CONTINUUM_FRACTION of it. The fraction is calibrated on the bench
+# rod (docs/robustness.md, "The damped rod"): the one whose cases 1-3 keep the largest smallest margin
+# at h = 1e-3 and 1e-4 s; its loop there loses stability at 1.25 times its omega_c
 CONTINUUM_RATIO = (4.694091 / 1.875104) ** 2
-CONTINUUM_FRACTION = 0.5
+CONTINUUM_FRACTION = 0.57
 OBSERVER_FACTOR = 3.0    # the observer's poles at OBSERVER_FACTOR omega_c (capped at 0.3 / h)
 # The tendon drive's command: DRIVE_MEAN of the one whose torque averages the law's over the period
 # (what the law's step assumes; alone, it rings at the sample rate, by (beta - kappa)/(1 - kappa) =
