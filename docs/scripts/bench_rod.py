@@ -8,9 +8,9 @@ of delay, 1 s runs: the analysis and the run at the bandwidth the rule sets and 
 (controller.mu_max) below it, with the lumped design model and with the backbone's mass. With
 --forces: 3 s runs at the rule's bandwidth with the bench's theta noise, encoder and the tip forces
 one by one. With --bench: the bench robot's rod, with the tendon drive (T_a = 5 ms) and the sensor's
-low-pass (omega_f = 300 rad/s), at the rule's bandwidth, 3 s runs, cases 1-3, N = 5, 10, 20, h = 1e-3
-and 1e-4 s, and at 1e-4 s without the law's limit to the tendons' capacity, and with both joints
-limited by hand to one pair's (disturbances.u_max = 5 N.m).
+low-pass (omega_f = 300 rad/s), at the rule's bandwidth, 3 s runs, cases 1-3 with theta noise and
+the tip forces on case 3, N = 5, 10, 20, h = 1e-3 and 1e-4 s, and at 1e-4 s without the law's limit to
+the tendons' capacity, and with both joints limited by hand to one pair's (disturbances.u_max = 5 N.m).
 With --limits: on case 3, the largest respiration and heartbeat force held alone, and the tube's
 final width held under both (--matched: with the modal-matched design model, model.J1, J2).
 With --calibrate: the bench rod's runs against the continuum limit's fraction (its calibration).
@@ -71,7 +71,7 @@ def _row(name: str, case: int, sets: list[str], unlimited: bool = False) -> None
     sc = paper_case(case).with_overrides([*ROD[:-1], "sim.duration=3.0", "model.rho_l=0.0555", *DRIVE_FILTER, *sets])
     from crtube.controller import robust_flex
     capacity = robust_flex.pair_capacity
-    if unlimited:  # the law's commands not limited to what the tendons deliver
+    if unlimited:  # the law's commands not limited to what the drive delivers
         robust_flex.pair_capacity = lambda *a: 0.0  # type: ignore[assignment]
     try:
         d = sc.flex_design()
@@ -94,20 +94,16 @@ def bench() -> None:
     print("|---|---|---|---|---|---|---|")
     for case in (1, 2, 3):
         _row("no noise, no force", case, [])
-    for case in (1, 2, 3):
-        _row("θ noise and encoder, θ only", case, NOISE)
-    for case in (1, 2, 3):
-        _row("and both tip forces", case, NOISE + RESP + HEART2)
-    for n in (10, 20):
-        _row(f"θ noise and encoder, θ only, N = {n}", 3, [*NOISE, f"plant.segments={n}"])
-        _row(f"and both tip forces, N = {n}", 3, [*NOISE, *RESP, *HEART2, f"plant.segments={n}"])
-    for case in (1, 2, 3):
-        _row("θ noise and encoder, θ only, h = 1e-4 s", case, [*NOISE, "sim.h=1e-4"])
-    _row("and both tip forces, h = 1e-4 s", 3, [*NOISE, *RESP, *HEART2, "sim.h=1e-4"])
-    # the law's commands limited to the tendons' capacity alone, without it (flex_pair = 0), and
-    # with both joints held to one pair's capacity by hand (disturbances.u_max = d T_max)
+    for n in (5, 10, 20):
+        for h in ("1e-3", "1e-4"):
+            where = [f"plant.segments={n}", f"sim.h={h}"]
+            for case in (1, 2, 3):
+                _row(f"θ noise and encoder, θ only, N = {n}, h = {h} s", case, [*NOISE, *where])
+            _row(f"and both tip forces, N = {n}, h = {h} s", 3, [*NOISE, *RESP, *HEART2, *where])
+    # the law's commands without its limits to the drive (flex_pair = 0: neither the tendons' capacity
+    # nor the overdrive), and with both joints held to one pair's capacity by hand (disturbances.u_max = d T_max)
     for case in (2, 3):
-        _row("θ noise and encoder, θ only, h = 1e-4 s, no capacity in the law", case,
+        _row("θ noise and encoder, θ only, h = 1e-4 s, no drive limits in the law", case,
              [*NOISE, "sim.h=1e-4"], unlimited=True)
         _row("θ noise and encoder, θ only, h = 1e-4 s, u_max = 5 N·m", case,
              [*NOISE, "sim.h=1e-4", "disturbances.u_max=5"])
@@ -139,30 +135,31 @@ def limits(design: list[str]) -> None:
 
 def calibrate() -> None:
     """The continuum limit's fraction (robust_flex.CONTINUUM_FRACTION) against what the bench rod
-    holds: for bandwidths from 20 to 48 s^-1, cases 1-3 with theta noise and the encoder, and case 3
-    with 0.2 N of heartbeat beside them, 3 s runs at h = 1e-3 s."""
+    holds: for bandwidths from 20 to 40 s^-1, cases 1-3 with theta noise and the encoder at h = 1e-3
+    and 1e-4 s, and case 3 with 0.2 N of heartbeat beside them, 3 s runs."""
     from crtube.controller import robust_flex
-    print("| ω_c [1/s] | fraction | ρ (case 2) | case 1 | case 2 | case 3 | case 3, heartbeat 0.2 N |")
-    print("|---|---|---|---|---|---|---|")
+    print("| ω_c [1/s] | fraction | h [s] | ρ (case 2) | case 1 | case 2 | case 3 | case 3, heartbeat 0.2 N |")
+    print("|---|---|---|---|---|---|---|---|")
     per_fraction = robust_flex.CONTINUUM_FRACTION / paper_case(2).with_overrides(
         [*ROD, "model.rho_l=0.0555", *DRIVE_FILTER]).flex_design().mu
     default = robust_flex.CONTINUUM_FRACTION
     try:
-        for wc in (20, 26.4, 30, 35, 40, 48):
+        for wc in (20, 26.4, 28, 30.1, 32, 35, 40):
             robust_flex.CONTINUUM_FRACTION = wc * per_fraction
-            cells = []
-            runs = [paper_case(case).with_overrides([*ROD[:-1], "sim.duration=3.0", "model.rho_l=0.0555", *DRIVE_FILTER,
-                                                     *sets])
-                    for case, sets in ((1, NOISE), (2, NOISE), (3, NOISE), (3, NOISE + HEART2))]
-            for sc in runs:
-                r = simulate(sc)
-                m = r.metrics()
-                cells.append(f"{r.status}, {1e3 * min(m['min_margin_1'], m['min_margin_2']):.3g} mrad, "
-                             f"{m['torque_hf_rms_1']:.2g} N·m" if r.status.completed
-                             else f"{r.status} at {m['t_reached']:.3g} s")
-            d = runs[1].flex_design()
-            print(f"| {d.mu:.3g} ({d.limit}) | {robust_flex.CONTINUUM_FRACTION:.3g} | {analyze(runs[1]).rho:.4g} | "
-                  f"{' | '.join(cells)} |", flush=True)
+            for h in ("1e-3", "1e-4"):
+                cells = []
+                runs = [paper_case(case).with_overrides([*ROD[:-1], "sim.duration=3.0", "model.rho_l=0.0555",
+                                                         *DRIVE_FILTER, f"sim.h={h}", *sets])
+                        for case, sets in ((1, NOISE), (2, NOISE), (3, NOISE), (3, NOISE + HEART2))]
+                for sc in runs:
+                    r = simulate(sc)
+                    m = r.metrics()
+                    cells.append(f"{r.status}, {1e3 * min(m['min_margin_1'], m['min_margin_2']):.3g} mrad, "
+                                 f"{m['torque_hf_rms_1']:.2g} N·m" if r.status.completed
+                                 else f"{r.status} at {m['t_reached']:.3g} s")
+                d = runs[1].flex_design()
+                print(f"| {d.mu:.3g} ({d.limit}) | {robust_flex.CONTINUUM_FRACTION:.3g} | {h} | "
+                      f"{analyze(runs[1]).rho:.4g} | {' | '.join(cells)} |", flush=True)
     finally:
         robust_flex.CONTINUUM_FRACTION = default
 

@@ -105,8 +105,9 @@ def design() -> None:
     with rule_factors() as (rule, set_factors):
         for h, wf in itertools.product((1e-3, 1e-4), (300, 1000)):
             found = []
-            for factors in itertools.product((0.4, 0.5, 0.6, 0.7, 0.8, 1.0, 1.2), (0.5, 1.0, 1.5, 2.0, 3.0),
-                                             (1.5, 2.0, 3.0, 4.0, 6.0)):
+            grid = list(itertools.product((0.4, 0.5, 0.6, 0.7, 0.8, 1.0, 1.2), (0.5, 1.0, 1.5, 2.0, 3.0),
+                                          (1.5, 2.0, 3.0, 4.0, 6.0)))
+            for factors in grid + ([] if rule in grid else [rule]):
                 set_factors(factors)
                 sc = paper_case(3).with_overrides([*base, f"sim.h={h}", f"sensor.omega_f={wf}"])
                 a = analyze(sc)
