@@ -17,8 +17,8 @@ robot: a delayed, filtered, quantised measurement of theta alone (docs/controlle
 - On a tendon drive (a first-order lag T_a from command to torque), the drive inverted from the
   law's own model of it: mostly (DRIVE_MEAN) the command whose torque averages the law's torque
   over the period, which is what the law's step and its model of the hold assume; and limited to
-  what the tendons deliver (``pair_capacity``) and to within a fifth of it of the drive's present
-  torque (``deliverable``), so that model stays true of the drive.
+  what the tendons deliver (``pair_capacity``) and to within a twentieth of it of the drive's
+  present torque (``deliverable``), so that model stays true of the drive.
 
 The gains come from ``design`` (Python, when the scenario is resolved), the step from ``control``
 (numba), which every loop calls for this law; its memory is layout FlexMemory after the weights.
@@ -61,8 +61,9 @@ DRIVE_MEAN = 0.75
 # whole capacity) and rings after it, at -0.70 per sample. Each command stays within OVERDRIVE x a pair's
 # capacity of the torque the drive gives (its torque then moves at most OVERDRIVE pair/T_a per second),
 # so such a step is spread over a few samples, while steady tracking, whose commands stay far inside
-# it, is inverted whole
-OVERDRIVE = 0.2
+# it, is inverted whole. Calibrated with CONTINUUM_FRACTION on the bench rod (docs/robustness.md):
+# 0.2 left case 1 at h = 1e-3 s just outside its tube, 0.05 holds cases 1-3 at both h
+OVERDRIVE = 0.05
 # The error transformation's logit ends where eps (1 - eps) ln(eps/(1 - eps)) peaks in size (the
 # root of (1 - 2 eps) ln(eps/(1 - eps)) + 1 = 0), and continues by its tangent beyond (law.transform)
 EPS_LINEAR = 0.17604088548519864

@@ -222,11 +222,12 @@ def test_on_the_drive_the_law_commands_no_more_than_the_tendons_deliver():
     from crtube.controller.robust_flex import deliverable
     assert deliverable(9.0, 1.0, 8.5, 1.0, 5.0) == (6.0, 1.0) and deliverable(-3.0, 7.0, -3.0, 6.5, 5.0) == (0.0, 5.0)
     assert deliverable(30.0, -40.0, 0.0, 0.0, 0.0) == (30.0, -40.0)  # an ideal torque source: no limit
-    # a command at most a fifth of a pair's capacity (1 N.m) from the drive's torque, then the pairs' limit
-    assert deliverable(4.0, -3.0, 1.0, -1.5, 5.0) == (2.0, -2.5)
-    assert deliverable(1.2, 0.3, 1.0, 0.0, 5.0) == (1.2, 0.3)
+    # a command at most a twentieth of a pair's capacity (0.25 N.m) from the drive's torque, then the pairs' limit
+    assert deliverable(4.0, -3.0, 1.0, -1.5, 5.0) == (1.25, -1.75)
+    assert deliverable(1.2, 0.3, 1.0, 0.0, 5.0) == (1.2, 0.25)
+    assert deliverable(12.0, -3.0, 9.0, -2.0, 5.0) == (2.75, -2.25)  # 9.25 - (-2.25) past the pair: 5
     # at h = 1e-4 s the drive's inversion turns the torque's first step into commands many times
-    # the torque (88 x): they stop 1 N.m from the drive's torque, which the drive's own lag
+    # the torque (88 x): they stop 0.25 N.m from the drive's torque, which the drive's own lag
     # (T_a = 5 ms, from rest) gives again from the commands
     sc = paper_case(3).with_overrides([FLEX, 'plant.model="rod"', "plant.segments=5", "model.rho_l=0.0555",
                                        'drive.model="tendon"', "sensor.omega_f=300", "sim.h=1e-4",
@@ -237,7 +238,7 @@ def test_on_the_drive_the_law_commands_no_more_than_the_tendons_deliver():
     for ck in c[:-1]:
         over.append(np.abs(ck - g))
         g = ck + (g - ck) * beta
-    assert np.max(over) == pytest.approx(1.0) and np.max(over) <= 1.0 + 1e-12
+    assert np.max(over) == pytest.approx(0.25) and np.max(over) <= 0.25 + 1e-12
     low = sc.with_overrides(["drive.T0=450"])  # a pretension above T_max/2: 2 (T_max - T0) d = 1 N.m
     assert low.flex_design().pair == pytest.approx(1.0)
     assert paper_case(3).with_overrides([FLEX]).flex_design().pair == 0.0
