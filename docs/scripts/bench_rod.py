@@ -1,6 +1,6 @@
 """Measure the tables "The damped rod" of docs/robustness.md: robust_flex on the rod N = 5.
 
-    python docs/scripts/bench_rod.py [--forces | --bench | --limits [--matched] | --calibrate]
+    python docs/scripts/bench_rod.py [--forces | --bench | --limits [--matched] | --held | --calibrate]
 
 Case 2 on the rod of 5 segments per section with its own defaults (disk inertia, Kelvin-Voigt
 damping B_bt = 5e-4 N.m2.s), no sensor filter and no tendon drive, at h = 1e-3 s with one sample
@@ -13,7 +13,9 @@ the tip forces on case 3, N = 5, 10, 20, h = 1e-3 and 1e-4 s, and at 1e-4 s with
 the tendons' capacity, and with both joints limited by hand to one pair's (disturbances.u_max = 5 N.m).
 With --limits: on case 3, the largest respiration and heartbeat force held alone, and the tube's
 final width held under both (--matched: with the modal-matched design model, model.J1, J2).
-With --calibrate: the bench rod's runs against the continuum limit's fraction (its calibration).
+With --held: on cases 1-3 at both h, the largest fraction of the bench targets' tip forces held,
+beside the analysis's wall. With --calibrate: the bench rod's runs against the continuum limit's
+fraction (its calibration).
 """
 
 from __future__ import annotations
@@ -133,6 +135,38 @@ def limits(design: list[str]) -> None:
         print(f"| {name} | {sc.flex_design().mu:.3g} | {run} |", flush=True)
 
 
+FRACTIONS = (0.05, 0.1, 0.2, 0.3, 0.4)
+
+
+def _targets(k: float) -> list[str]:
+    """Both tip forces at k times the bench targets (0.5 N of respiration, 0.2 N of heartbeat)."""
+    return [f'disturbances.components.resp={{kind="tip_sine", amplitude={0.5 * k:g}, frequency=0.25}}',
+            f'disturbances.components.heart={{kind="tip_sine", amplitude={0.2 * k:g}, frequency=1.2}}']
+
+
+def held() -> None:
+    """The largest fraction of the bench targets' tip forces held on each case, beside the analysis's
+    wall of the targets at t* and at the run's end (3 s)."""
+    print("| case | h [s] | the wall at t*, at 3 s | largest held (min margin [mrad]) | first lost (min margin [mrad]) |")
+    print("|---|---|---|---|---|")
+    for h in ("1e-3", "1e-4"):
+        for case in (1, 2, 3):
+            runs = {}
+            for k in FRACTIONS:
+                sc = paper_case(case).with_overrides([*ROD[:-1], "sim.duration=3.0", "model.rho_l=0.0555",
+                                                      *DRIVE_FILTER, *NOISE, f"sim.h={h}", *_targets(k)])
+                r = simulate(sc)
+                runs[k] = (r.status == "ok", 1e3 * min(r.metrics()["min_margin_1"], r.metrics()["min_margin_2"]))
+            at = paper_case(case).with_overrides([*ROD[:-1], "sim.duration=3.0", "model.rho_l=0.0555",
+                                                  *DRIVE_FILTER, *NOISE, f"sim.h={h}", *_targets(1.0)])
+            walls = f"{analyze(at).force_scale:.3g} ×, {analyze(at, at=3.0).force_scale:.3g} ×"
+            ok = [k for k in FRACTIONS if runs[k][0]]
+            lost = [k for k in FRACTIONS if not runs[k][0]]
+            best = f"{max(ok):g} × ({runs[max(ok)][1]:.3g})" if ok else f"none of {FRACTIONS[0]:g} × and above"
+            first = f"{min(lost):g} × ({runs[min(lost)][1]:.3g})" if lost else "none"
+            print(f"| {case} | {h} | {walls} | {best} | {first} |", flush=True)
+
+
 def calibrate() -> None:
     """The continuum limit's fraction (robust_flex.CONTINUUM_FRACTION) against what the bench rod
     holds: for bandwidths from 20 to 40 s^-1, cases 1-3 with theta noise and the encoder at h = 1e-3
@@ -171,11 +205,14 @@ if __name__ == "__main__":
     mode.add_argument("--bench", action="store_true")
     mode.add_argument("--limits", action="store_true")
     mode.add_argument("--calibrate", action="store_true")
+    mode.add_argument("--held", action="store_true")
     ap.add_argument("--matched", action="store_true", help="--limits with the modal-matched design model")
     args = ap.parse_args()
     if args.limits:
         limits(MATCHED if args.matched else [])
     elif args.calibrate:
         calibrate()
+    elif args.held:
+        held()
     else:
         (forces if args.forces else bench if args.bench else main)()
