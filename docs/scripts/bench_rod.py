@@ -1,6 +1,6 @@
 """Measure the tables "The damped rod" of docs/robustness.md: robust_flex on the rod N = 5.
 
-    python docs/scripts/bench_rod.py [--forces | --bench | --limits [--matched] | --held | --calibrate]
+    python docs/scripts/bench_rod.py [--forces | --bench | --seeds | --limits [--matched] | --held | --calibrate]
 
 Case 2 on the rod of 5 segments per section with its own defaults (disk inertia, Kelvin-Voigt
 damping B_bt = 5e-4 N.m2.s), no sensor filter and no tendon drive, at h = 1e-3 s with one sample
@@ -13,6 +13,7 @@ the tip forces on case 3, N = 5, 10, 20, h = 1e-3 and 1e-4 s, and at 1e-4 s with
 the tendons' capacity, and with both joints limited by hand to one pair's (disturbances.u_max = 5 N.m).
 With --limits: on case 3, the largest respiration and heartbeat force held alone, and the tube's
 final width held under both (--matched: with the modal-matched design model, model.J1, J2).
+With --seeds: cases 1-3 of --bench (N = 5) with four other draws of the theta noise.
 With --held: on cases 1-3 at both h, the largest fraction of the bench targets' tip forces held,
 beside the analysis's wall. With --calibrate: the bench rod's runs against the continuum limit's
 fraction (its calibration).
@@ -167,6 +168,22 @@ def held() -> None:
             print(f"| {case} | {h} | {walls} | {best} | {first} |", flush=True)
 
 
+def seeds() -> None:
+    """Cases 1-3 of the bench table (N = 5, theta noise and the encoder) with four other draws of
+    the theta noise (sim.seed 1-4) at both h: the margins are not one draw's."""
+    print("| h [s] | case | sim.seed 1 | 2 | 3 | 4 |")
+    print("|---|---|---|---|---|---|")
+    for h in ("1e-3", "1e-4"):
+        for case in (1, 2, 3):
+            cells = []
+            for seed in (1, 2, 3, 4):
+                r = simulate(paper_case(case).with_overrides([*ROD[:-1], "sim.duration=3.0", "model.rho_l=0.0555",
+                                                               *DRIVE_FILTER, *NOISE, f"sim.h={h}", f"sim.seed={seed}"]))
+                m = r.metrics()
+                cells.append(f"{r.status}, {1e3 * min(m['min_margin_1'], m['min_margin_2']):.3g} mrad")
+            print(f"| {h} | {case} | {' | '.join(cells)} |", flush=True)
+
+
 def calibrate() -> None:
     """The continuum limit's fraction (robust_flex.CONTINUUM_FRACTION) against what the bench rod
     holds: for bandwidths from 20 to 40 s^-1, cases 1-3 with theta noise and the encoder at h = 1e-3
@@ -206,6 +223,7 @@ if __name__ == "__main__":
     mode.add_argument("--limits", action="store_true")
     mode.add_argument("--calibrate", action="store_true")
     mode.add_argument("--held", action="store_true")
+    mode.add_argument("--seeds", action="store_true")
     ap.add_argument("--matched", action="store_true", help="--limits with the modal-matched design model")
     args = ap.parse_args()
     if args.limits:
@@ -214,5 +232,7 @@ if __name__ == "__main__":
         calibrate()
     elif args.held:
         held()
+    elif args.seeds:
+        seeds()
     else:
         (forces if args.forces else bench if args.bench else main)()
