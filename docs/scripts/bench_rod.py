@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 
 from crtube.controller import analyze, paper_case, simulate
+from forced_response import target_forces
 
 ROD = ['controller.law="robust_flex"', 'plant.model="rod"', "plant.segments=5", "sim.h=1e-3",
        "disturbances.delay_steps=1", "sim.duration=1.0"]
@@ -40,7 +41,7 @@ def main() -> None:
         d = sc.flex_design()
         r = simulate(sc)
         m = r.metrics()
-        run = (f"{r.status} | {1e3 * min(m['min_margin_1'], m['min_margin_2']):.3g}" if r.status.completed
+        run = (f"{r.status} | {_margin(m):.3g}" if r.status.completed
                else f"{r.status} at {m['t_reached']:.3g} s |")
         print(f"| {name} | {d.mu:.3g} ({d.limit}) | {analyze(sc).rho:.4g} | {run} |", flush=True)
 
@@ -62,7 +63,7 @@ def forces() -> None:
         r = simulate(sc)
         m = r.metrics()
         run = str(r.status) if r.status.completed else f"{r.status} at {m['t_reached']:.3g} s"
-        print(f"| {name} | {run} | {1e3 * min(m['min_margin_1'], m['min_margin_2']):.3g} | {m['torque_hf_rms_1']:.2g} |"
+        print(f"| {name} | {run} | {_margin(m):.3g} | {m['torque_hf_rms_1']:.2g} |"
               if r.status.completed else f"| {name} | {run} | | |", flush=True)
 
 
@@ -70,8 +71,18 @@ DRIVE_FILTER = ['drive.model="tendon"', "drive.T_a=5e-3", "sensor.omega_f=300"]
 HEART2 = ['disturbances.components.heart={kind="tip_sine", amplitude=0.2, frequency=1.2}']
 
 
+def _bench_rod(case: int, sets: list[str]):
+    """The bench robot's rod (the drive, the filter, the backbone's mass in the design model), 3 s."""
+    return paper_case(case).with_overrides([*ROD[:-1], "sim.duration=3.0", "model.rho_l=0.0555", *DRIVE_FILTER, *sets])
+
+
+def _margin(m: dict) -> float:
+    """The run's smaller joint margin [mrad]."""
+    return 1e3 * min(m["min_margin_1"], m["min_margin_2"])
+
+
 def _row(name: str, case: int, sets: list[str], unlimited: bool = False) -> None:
-    sc = paper_case(case).with_overrides([*ROD[:-1], "sim.duration=3.0", "model.rho_l=0.0555", *DRIVE_FILTER, *sets])
+    sc = _bench_rod(case, sets)
     from crtube.controller import robust_flex
     capacity = robust_flex.pair_capacity
     if unlimited:  # the law's commands not limited to what the drive delivers
@@ -83,7 +94,7 @@ def _row(name: str, case: int, sets: list[str], unlimited: bool = False) -> None
         robust_flex.pair_capacity = capacity
     m = r.metrics()
     if r.status.completed:
-        run = (f"{r.status} | {1e3 * min(m['min_margin_1'], m['min_margin_2']):.3g} | "
+        run = (f"{r.status} | {_margin(m):.3g} | "
                f"{m['torque_hf_rms_1']:.3g}, {m['torque_hf_rms_2']:.3g}")
     else:
         run = f"{r.status} at {m['t_reached']:.3g} s | |"
@@ -127,22 +138,15 @@ def limits(design: list[str]) -> None:
     rows += [(f"both forces, q_inf = {q} (final width {q:g} rad)", [*RESP, *HEART2, f"controller.q_inf={q}"])
              for q in (0.01, 0.02, 0.05, 0.1)]
     for name, sets in rows:
-        sc = paper_case(3).with_overrides([*ROD[:-1], "sim.duration=3.0", "model.rho_l=0.0555", *DRIVE_FILTER,
-                                           *NOISE, *sets, *design])
+        sc = _bench_rod(3, [*NOISE, *sets, *design])
         r = simulate(sc)
         m = r.metrics()
-        run = (f"{r.status} | {1e3 * min(m['min_margin_1'], m['min_margin_2']):.3g} | {m['torque_hf_rms_1']:.3g}, "
+        run = (f"{r.status} | {_margin(m):.3g} | {m['torque_hf_rms_1']:.3g}, "
                f"{m['torque_hf_rms_2']:.3g}") if r.status.completed else f"{r.status} at {m['t_reached']:.3g} s | |"
         print(f"| {name} | {sc.flex_design().mu:.3g} | {run} |", flush=True)
 
 
 FRACTIONS = (0.05, 0.1, 0.2, 0.3, 0.4)
-
-
-def _targets(k: float) -> list[str]:
-    """Both tip forces at k times the bench targets (0.5 N of respiration, 0.2 N of heartbeat)."""
-    return [f'disturbances.components.resp={{kind="tip_sine", amplitude={0.5 * k:g}, frequency=0.25}}',
-            f'disturbances.components.heart={{kind="tip_sine", amplitude={0.2 * k:g}, frequency=1.2}}']
 
 
 def held() -> None:
@@ -154,12 +158,9 @@ def held() -> None:
         for case in (1, 2, 3):
             runs = {}
             for k in FRACTIONS:
-                sc = paper_case(case).with_overrides([*ROD[:-1], "sim.duration=3.0", "model.rho_l=0.0555",
-                                                      *DRIVE_FILTER, *NOISE, f"sim.h={h}", *_targets(k)])
-                r = simulate(sc)
-                runs[k] = (r.status == "ok", 1e3 * min(r.metrics()["min_margin_1"], r.metrics()["min_margin_2"]))
-            at = paper_case(case).with_overrides([*ROD[:-1], "sim.duration=3.0", "model.rho_l=0.0555",
-                                                  *DRIVE_FILTER, *NOISE, f"sim.h={h}", *_targets(1.0)])
+                r = simulate(_bench_rod(case, [*NOISE, f"sim.h={h}", *target_forces(k)]))
+                runs[k] = (r.status == "ok", _margin(r.metrics()))
+            at = _bench_rod(case, [*NOISE, f"sim.h={h}", *target_forces(1.0)])
             walls = f"{analyze(at).force_scale:.3g} ×, {analyze(at, at=3.0).force_scale:.3g} ×"
             ok = [k for k in FRACTIONS if runs[k][0]]
             lost = [k for k in FRACTIONS if not runs[k][0]]
@@ -177,10 +178,8 @@ def seeds() -> None:
         for case in (1, 2, 3):
             cells = []
             for seed in (1, 2, 3, 4):
-                r = simulate(paper_case(case).with_overrides([*ROD[:-1], "sim.duration=3.0", "model.rho_l=0.0555",
-                                                               *DRIVE_FILTER, *NOISE, f"sim.h={h}", f"sim.seed={seed}"]))
-                m = r.metrics()
-                cells.append(f"{r.status}, {1e3 * min(m['min_margin_1'], m['min_margin_2']):.3g} mrad")
+                r = simulate(_bench_rod(case, [*NOISE, f"sim.h={h}", f"sim.seed={seed}"]))
+                cells.append(f"{r.status}, {_margin(r.metrics()):.3g} mrad")
             print(f"| {h} | {case} | {' | '.join(cells)} |", flush=True)
 
 
@@ -199,13 +198,12 @@ def calibrate() -> None:
             robust_flex.CONTINUUM_FRACTION = wc * per_fraction
             for h in ("1e-3", "1e-4"):
                 cells = []
-                runs = [paper_case(case).with_overrides([*ROD[:-1], "sim.duration=3.0", "model.rho_l=0.0555",
-                                                         *DRIVE_FILTER, f"sim.h={h}", *sets])
+                runs = [_bench_rod(case, [f"sim.h={h}", *sets])
                         for case, sets in ((1, NOISE), (2, NOISE), (3, NOISE), (3, NOISE + HEART2))]
                 for sc in runs:
                     r = simulate(sc)
                     m = r.metrics()
-                    cells.append(f"{r.status}, {1e3 * min(m['min_margin_1'], m['min_margin_2']):.3g} mrad, "
+                    cells.append(f"{r.status}, {_margin(m):.3g} mrad, "
                                  f"{m['torque_hf_rms_1']:.2g} N·m" if r.status.completed
                                  else f"{r.status} at {m['t_reached']:.3g} s")
                 d = runs[1].flex_design()

@@ -34,7 +34,8 @@ ROD = ['controller.law="robust_flex"', 'plant.model="rod"', "plant.segments=5", 
        "reference.slopes=[0.0, 0.0, 0.0, 0.0, 0.0]", "sim.duration=6.0", "sim.record_every=1e-3", 'controller.q0="auto"']
 
 
-def _forces(k: float) -> list[str]:
+def target_forces(k: float) -> list[str]:
+    """Both tip forces at k times the bench targets (0.5 N of respiration, 0.2 N of heartbeat)."""
     return [f'disturbances.components.resp={{kind="tip_sine", amplitude={0.5 * k:g}, frequency=0.25}}',
             f'disturbances.components.heart={{kind="tip_sine", amplitude={0.2 * k:g}, frequency=1.2}}']
 
@@ -44,7 +45,7 @@ def still() -> None:
     print("|---|---|---|---|---|---|")
     for offset in ((0.325, 0.425), (0.7, 0.8)):
         for k in (0.1, 0.3, 1.0):
-            sc = paper_case(3).with_overrides([*ROD, f"reference.offset=[{offset[0]}, {offset[1]}]", *_forces(k)])
+            sc = paper_case(3).with_overrides([*ROD, f"reference.offset=[{offset[0]}, {offset[1]}]", *target_forces(k)])
             a = analyze(sc)
             r = simulate(sc)
             s = r.series
@@ -101,7 +102,7 @@ def rule_factors():
 def design() -> None:
     print("| h [s] | ω_f [rad/s] | fraction, γ/ω_c, ω_o/ω_c | ω_c [1/s] (limit) | ρ | the wall at t*, at 3 s |")
     print("|---|---|---|---|---|---|")
-    base = [*ROD[:11], "sim.duration=3.0", "disturbances.theta_noise=1e-4", *_forces(1.0)]
+    base = [*ROD[:11], "sim.duration=3.0", "disturbances.theta_noise=1e-4", *target_forces(1.0)]
     with rule_factors() as (rule, set_factors):
         for h, wf in itertools.product((1e-3, 1e-4), (300, 1000)):
             found = []
@@ -139,7 +140,7 @@ def check() -> None:
         for factors in (rule, (0.8, 1.5, 2.0)):
             set_factors(factors)
             for case, k in ((1, 0.0), (2, 0.0), (3, 0.0), (3, 0.2), (3, 0.3), (3, 0.4), (3, 0.5), (3, 0.6)):
-                sc = paper_case(case).with_overrides([*base, *(_forces(k) if k else [])])
+                sc = paper_case(case).with_overrides([*base, *(target_forces(k) if k else [])])
                 r = simulate(sc)
                 m = r.metrics()
                 # the wall in multiples of the targets (the analysis's factor is on this run's k x them)
