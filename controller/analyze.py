@@ -198,8 +198,9 @@ def analyze(scenario: Scenario | dict, *, at: float | None = None, mu_points: in
     check = _linear_loop(prep, point, rest, (base.mu,), step * CHECK_FACTOR)
     lam = base.eigenvalue
     noise = _noise(prep)
-    worst = base.blocks[[float(m) for m in mus].index(base.mu)] if base.has_mu else base.blocks[0]
-    torque_noise = _torque_noise(worst, prep.dist.delay, noise) if base.rho < 1.0 else (math.nan, math.nan)
+    k = [float(m) for m in mus].index(base.mu) if base.has_mu else 0
+    worst = base.blocks[k]
+    torque_noise = _torque_noise(worst, base.loops[k], prep.dist.delay, noise) if base.rho < 1.0 else (math.nan, math.nan)
     forced = _forced(base, prep, point.t)
     s = cmath.log(lam) / prep.h if lam != 0 else complex(-math.inf, 0.0)
     frequency = abs(s.imag) / (2.0 * math.pi)
@@ -222,14 +223,14 @@ def _noise(prep: engine.Prepared) -> tuple[float, float, float]:
     return float(d["theta_noise"]), omega, q
 
 
-def _torque_noise(b: Blocks, delay: int, noise: tuple[float, float, float]) -> tuple[float, float]:
-    """The stationary rms of the torque the linear loop makes from white measurement noise at the
-    law's input (a discrete Lyapunov equation): the torque's jitter in the scenario's noise."""
+def _torque_noise(b: Blocks, a: np.ndarray, delay: int, noise: tuple[float, float, float]) -> tuple[float, float]:
+    """The stationary rms of the torque the linear loop (``a``: ``closed_loop(b, delay)``) makes
+    from white measurement noise at the law's input (a discrete Lyapunov equation): the torque's
+    jitter in the scenario's noise."""
     th, om, q = noise
     w = np.diag([th ** 2 + q ** 2 / 12.0] * 2 + [om ** 2] * 2)
     if not np.any(w):
         return 0.0, 0.0
-    a = closed_loop(b, delay)
     n, m = b.phi.shape[0], b.mm.shape[0]
     bn = np.zeros((a.shape[0], 4))   # the noise joins the measurement the law reads
     bn[:n] = b.gamma @ b.ly
@@ -263,8 +264,8 @@ def _forced(loop: _LoopAt, prep: engine.Prepared, t: float) -> _Forced:
         return _Forced(error, error, (w1, w2), math.nan)
     peak = np.zeros(2)
     if phasors:
-        for b in loop.blocks:
-            peak = np.maximum(peak, forced_response.peak(closed_loop(b, prep.dist.delay), loop.period.gamma_d,
+        for a in loop.loops:
+            peak = np.maximum(peak, forced_response.peak(a, loop.period.gamma_d,
                                                          loop.period.c_theta, prep.h, phasors))
     kind = int(prep.cp[Param.law])
     reach = forced_response.reach(kind)
@@ -515,6 +516,7 @@ class _LoopAt(NamedTuple):
     eigenvalue: complex
     states: int
     blocks: tuple[Blocks, ...]    # at each frozen mu
+    loops: tuple[np.ndarray, ...]  # closed_loop of each block at the scenario's delay
     rho_by_mu: tuple[float, ...]
     period: Period
 
@@ -524,20 +526,21 @@ def _linear_loop(prep: engine.Prepared, point: _Point, rest: _PlantAtRest, mus, 
     period = rest.one_period(prep.h, prep.substeps, _integrator(prep.scenario), step)
     ctl = Controller(prep.scenario)
     best: _LoopAt | None = None
-    rhos, all_blocks = [], []
+    rhos, all_blocks, loops = [], [], []
     for mu in mus:
         blocks = Blocks(period.phi, period.gamma, period.c, *_law_jacobian(ctl, prep, point, rest, float(mu), step))
         all_blocks.append(blocks)
-        eig = np.linalg.eigvals(closed_loop(blocks, prep.dist.delay))
+        loops.append(closed_loop(blocks, prep.dist.delay))
+        eig = np.linalg.eigvals(loops[-1])
         k = int(np.argmax(np.abs(eig)))
         rho = float(abs(eig[k]))
         rhos.append(rho)
         if best is None or rho > best.rho:
             lam = complex(eig[k])
             best = _LoopAt(rho, float(mu), not math.isnan(mu), complex(lam.real, abs(lam.imag)), len(eig), (), (),
-                           period)
+                           (), period)
     assert best is not None
-    return best._replace(blocks=tuple(all_blocks), rho_by_mu=tuple(rhos))
+    return best._replace(blocks=tuple(all_blocks), loops=tuple(loops), rho_by_mu=tuple(rhos))
 
 
 def _law_jacobian(ctl: Controller, prep: engine.Prepared, point: _Point, rest: _PlantAtRest, mu: float,
