@@ -1,6 +1,6 @@
 """Measure the tables "The damped rod" of docs/robustness.md: robust_flex on the rod N = 5.
 
-    python docs/scripts/bench_rod.py [--forces | --bench | --seeds | --limits [--matched] | --held | --calibrate]
+    python docs/scripts/bench_rod.py [--forces | --bench | --seeds | --limits [--matched] | --held | --widths | --calibrate]
 
 Case 2 on the rod of 5 segments per section with its own defaults (disk inertia, Kelvin-Voigt
 damping B_bt = 5e-4 N.m2.s), no sensor filter and no tendon drive, at h = 1e-3 s with one sample
@@ -15,13 +15,16 @@ With --limits: on case 3, the largest respiration and heartbeat force held alone
 final width held under both (--matched: with the modal-matched design model, model.J1, J2).
 With --seeds: cases 1-3 of --bench (N = 5) with four other draws of the theta noise.
 With --held: on cases 1-3 at both h, the largest fraction of the bench targets' tip forces held,
-beside the analysis's wall. With --calibrate: the bench rod's runs against the continuum limit's
+beside the analysis's wall. With --widths: on cases 1-3 at both h, the narrowest tube (its final
+width, controller.q_inf) that holds both target forces, bisected, beside the widths at which the
+analysis's walls reach the targets. With --calibrate: the bench rod's runs against the continuum limit's
 fraction (its calibration).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 
 from crtube.controller import analyze, paper_case, simulate
 from forced_response import target_forces
@@ -169,6 +172,53 @@ def held() -> None:
             print(f"| {case} | {h} | {walls} | {best} | {first} |", flush=True)
 
 
+WIDTHS = (0.01, 0.2)  # q_inf's bracket [rad]: the paper's final width, and one every case holds
+BISECTIONS = 6        # in log q_inf: the bracket's ratio 20 to within 20**(1/64), 5 %
+
+
+def _narrowest(holds) -> tuple[float, float]:
+    """(widest q_inf not held, narrowest held) within WIDTHS, by bisection in log q_inf."""
+    lo, hi = WIDTHS
+    for _ in range(BISECTIONS):
+        mid = math.sqrt(lo * hi)
+        lo, hi = (lo, mid) if holds(mid) else (mid, hi)
+    return lo, hi
+
+
+def _forced_tube(case: int, h: str, q: float):
+    """The bench rod under both target forces with the tube's final size q_inf = q."""
+    return _bench_rod(case, [*NOISE, f"sim.h={h}", *target_forces(1.0), f"controller.q_inf={q:.6g}"])
+
+
+def _width_row(case: int, h: str) -> str:
+    walls = [_narrowest(lambda q, t=t: analyze(_forced_tube(case, h, q), at=t).force_scale >= 1.0)[1]
+             for t in (None, 3.0)]
+    runs: dict[float, tuple[bool, float]] = {}
+
+    def held_at(q: float) -> bool:
+        r = simulate(_forced_tube(case, h, q))
+        runs[q] = (r.status == "ok", _margin(r.metrics()))
+        return runs[q][0]
+    if not held_at(WIDTHS[1]) or held_at(WIDTHS[0]):
+        return f"| {case} | {h} | | outside {WIDTHS[0]:g}-{WIDTHS[1]:g} rad: {runs} | |"
+    lost, kept = _narrowest(held_at)
+    final = 2.0 * max(analyze(_forced_tube(case, h, kept), at=3.0).half_width)
+    return (f"| {case} | {h} | {walls[0]:.3g}, {walls[1]:.3g} | {kept:.3g} ({final:.3g}, {runs[kept][1]:.3g}) | "
+            f"{lost:.3g} ({runs[lost][1]:.3g}) |")
+
+
+def widths() -> None:
+    """The narrowest tube held under both target forces on each case: q_inf bisected (in log)
+    between the paper's 0.01 rad and 0.2 rad, beside the q_inf at which the analysis's walls at t*
+    and at the run's end (3 s) reach 1 x the targets (the same bisection on force_scale)."""
+    print("| case | h [s] | the walls reach the targets at q_inf (t*, 3 s) "
+          "| narrowest held: q_inf (final width [rad], min margin [mrad]) | widest lost: q_inf (min margin [mrad]) |")
+    print("|---|---|---|---|---|")
+    for h in ("1e-3", "1e-4"):
+        for case in (1, 2, 3):
+            print(_width_row(case, h), flush=True)
+
+
 def seeds() -> None:
     """Cases 1-3 of the bench table (N = 5, theta noise and the encoder) with four other draws of
     the theta noise (sim.seed 1-4) at both h: the margins are not one draw's."""
@@ -222,6 +272,7 @@ if __name__ == "__main__":
     mode.add_argument("--calibrate", action="store_true")
     mode.add_argument("--held", action="store_true")
     mode.add_argument("--seeds", action="store_true")
+    mode.add_argument("--widths", action="store_true")
     ap.add_argument("--matched", action="store_true", help="--limits with the modal-matched design model")
     args = ap.parse_args()
     if args.limits:
@@ -232,5 +283,7 @@ if __name__ == "__main__":
         held()
     elif args.seeds:
         seeds()
+    elif args.widths:
+        widths()
     else:
         (forces if args.forces else bench if args.bench else main)()
