@@ -120,7 +120,14 @@ class CrtubeControllerBase(Fmi2Slave):
         ctl = self.ctl or self._make()[0]
         t = law.on_grid(self.time, float(self.scenario.sim["h"]))  # the law's instants at crtube's k h
         yr, dyr, ddyr = self._reference(t)
-        u1, u2 = ctl.step(t, [self.theta1, self.theta2], [self.omega1, self.omega2], yr, dyr, ddyr, h, learn)
+        # a look (learn false) is the sampled step itself with its memory put back: the step's torque
+        # comes from the observers' estimates after this sample (robust, robust_flex), which a step
+        # without learning does not form, and robust_flex has no step of length 0 (the native FMU's
+        # look computes the same)
+        memory = None if learn else ctl.state
+        u1, u2 = ctl.step(t, [self.theta1, self.theta2], [self.omega1, self.omega2], yr, dyr, ddyr, h)
+        if memory is not None:
+            ctl.state = memory
         self._last = ctl
         if not (math.isfinite(u1) and math.isfinite(u2)):
             raise FloatingPointError(f"the control law gave a non-finite torque at t = {self.time}")
@@ -128,7 +135,7 @@ class CrtubeControllerBase(Fmi2Slave):
 
     def _outputs(self) -> dict:
         if self._cache is None:
-            u1, u2 = self._step(0.0, learn=False)
+            u1, u2 = self._step(float(self.scenario.sim["h"]), learn=False)
             assert self._last is not None  # _step sets it
             mon = self._last.monitor()
             self._cache = {"tau1": u1, "tau2": u2, **{k: mon[k] for k in OUTPUT_MONITOR},

@@ -172,6 +172,31 @@ def test_python_controller_outputs_in_initialization_mode_and_q0_auto(python_fmu
     assert _init_mode_outputs(native_fmu, True) == (before, after)
 
 
+
+@pytest.mark.parametrize("law", ["robust", "robust_flex"])
+def test_python_controller_outputs_are_the_loop_s_torques_for_the_observer_laws(law):
+    """The torque read at each communication point (before doStep learns) is the one crtube's loop
+    applies there, for the laws whose step first takes the sample into an observer: the look is the
+    sampled step, not a step of length 0 (which robust_flex refuses with a non-finite torque)."""
+    pytest.importorskip("pythonfmu")
+    from crtube.controller.fmu_slave import CrtubeControllerBase
+    h = 1e-3
+    sc = paper_case(1).with_overrides([f"controller.law={law!r}", f"sim.h={h}", f"sim.record_every={h}"])
+    rec = simulate(sc, duration=0.05).to_pandas()
+
+    class Slave(CrtubeControllerBase):
+        SCENARIO = sc.to_dict()
+    slave = Slave(instance_name="ctl")  # the slave's Python side, in this process: no binary, no instance limit
+    slave.setup_experiment(0.0)
+    slave.theta1, slave.theta2 = rec.theta1[0], rec.theta2[0]
+    slave.exit_initialization_mode()
+    for k in range(len(rec) - 1):
+        slave.theta1, slave.theta2, slave.omega1, slave.omega2 = (rec[n][k] for n in STATES)
+        slave._cache = None  # the inputs' setters do this in an FMU
+        out = slave._outputs()
+        assert (out["tau1"], out["tau2"]) == (rec.u1[k], rec.u2[k]), k
+        slave.do_step(k * h, h)
+
 def _state_round_trips(fmu_path):
     ctl, cv = _controller(fmu_path)
     p, pv = _plant()
