@@ -172,7 +172,6 @@ def test_python_controller_outputs_in_initialization_mode_and_q0_auto(python_fmu
     assert _init_mode_outputs(native_fmu, True) == (before, after)
 
 
-
 @pytest.mark.parametrize("law", ["robust", "robust_flex"])
 def test_python_controller_outputs_are_the_loop_s_torques_for_the_observer_laws(law):
     """The torque read at each communication point (before doStep learns) is the one crtube's loop
@@ -196,6 +195,7 @@ def test_python_controller_outputs_are_the_loop_s_torques_for_the_observer_laws(
         out = slave._outputs()
         assert (out["tau1"], out["tau2"]) == (rec.u1[k], rec.u2[k]), k
         slave.do_step(k * h, h)
+
 
 def _state_round_trips(fmu_path):
     ctl, cv = _controller(fmu_path)
