@@ -35,7 +35,7 @@ import numpy as np
 import scipy.linalg
 import threadpoolctl
 
-from . import delay_roots, engine, fmu_session, forced_response, law, plugins, stiff
+from . import delay_roots, engine, fmu_session, forced_response, law, plugins, robust_flex, stiff
 from .controller import Controller
 from .layouts import FLEX_MAX_DELAY, FlexMemory, Law, Memory, Param
 from .scenario import Scenario
@@ -365,7 +365,7 @@ class _PlantAtRest:
         lib = fmu_session.library(user)
         self.fns, self.comp = lib.functions, lib.handle(fmu)
         self.wires = fmu_session.wiring(user)
-        self.t, self.d = point.t, point.d
+        self.t, self.d, self.drive = point.t, point.d, sc.drive
         self.n = xs.size
         self._inputs = np.zeros(engine.N_INPUTS)
         self._u = np.zeros(2)
@@ -444,6 +444,7 @@ class _PlantAtRest:
                 dz = np.linalg.solve(np.vstack([jf[np.ix_(live, rows)], jy[:2, rows]]),
                                      np.concatenate([f[live], y[:2] - theta]))
             except np.linalg.LinAlgError:
+                self._refuse_drive(u)
                 raise RuntimeError(f"crtube: analyze: the plant's rest state at theta = ({theta[0]:.4g}, "
                                    f"{theta[1]:.4g}) rad has a singular Newton matrix (a state that neither the torque nor theta fixes)") from None
             xs[live], u = xs[live] - dz[:n], u - dz[n:]
@@ -452,6 +453,20 @@ class _PlantAtRest:
                 return xs, u
         raise RuntimeError(f"crtube: analyze: the plant found no rest state at theta = ({theta[0]:.4g}, "
                            f"{theta[1]:.4g}) rad (Newton did not converge)")
+
+    def _refuse_drive(self, u: np.ndarray) -> None:
+        """Newton's matrix turns singular where the tendon drive's tensions saturate (the torque no
+        longer moves the plant): said as the drive's limit when the torque Newton reached is past
+        what a pair delivers (section 2's pair carries u2, section 1's u1 - u2)."""
+        drive = self.drive
+        if drive["model"] != "tendon":
+            return
+        pair = robust_flex.pair_capacity(float(drive["d"]), float(drive["T_max"]), float(drive["T0"]))
+        if max(abs(u[1]), abs(u[0] - u[1])) > pair:
+            raise ValueError(f"drive.T_max: holding the tube's centre at t = {self.t:.4g} s takes more torque than "
+                             f"the {pair:.4g} N.m a tendon pair delivers (drive.d = {drive['d']:g}, T0 = "
+                             f"{drive['T0']:g}, T_max = {drive['T_max']:g}; the rest state's search reached u = "
+                             f"({u[0]:.4g}, {u[1]:.4g}) N.m): the loop has no rest state to linearise there")
 
     def one_period(self, h: float, substeps: int, integrator: int, step: float) -> Period:
         """The plant's live states over one control period as the loop steps it, linearised at rest.
@@ -553,10 +568,7 @@ def _law_jacobian(ctl: Controller, prep: engine.Prepared, point: _Point, rest: _
     the loop, and kept it would show as a spurious eigenvalue 1."""
     cp = prep.cp.copy()
     if not math.isnan(mu):
-        if int(cp[Param.law]) == Law.const_mu:
-            cp[Param.mu_const] = mu
-        else:
-            cp[Param.delta] = mu  # t* >= Tp: law.gain returns delta, with d mu/dt = 0
+        cp[Param.delta] = mu  # t* >= Tp: law.gain returns delta, with d mu/dt = 0
     ctl.cp = cp
     mem0 = _fixed_memory(ctl, prep, point, rest)
     y0 = np.array([point.theta[0], point.theta[1], 0.0, 0.0])

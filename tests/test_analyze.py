@@ -213,6 +213,10 @@ def test_cli_prints_the_analysis_and_refuses_bad_input():
     assert neither.exit_code == 2
     weak = runner.invoke(cli, ["analyze", "--case", "paper1", "--set", "disturbances.u_max=1.0"])
     assert weak.exit_code == 2 and weak.output.startswith("crtube: error: disturbances.u_max: holding the tube's")
+    # a tendon drive whose pairs deliver 0.02 N.m: its tensions saturate before the tube's centre is held
+    slack = runner.invoke(cli, ["analyze", "--case", "paper2", "--set", 'drive.model="tendon"', "--set", "drive.T0=9",
+                                "--set", "drive.T_max=10"])
+    assert slack.exit_code == 2 and slack.output.startswith("crtube: error: drive.T_max: holding the tube's centre")
 
 
 # Cells of h, delay, law, Tp, mismatch and plant: the analysis's verdict against a short run's.
