@@ -59,9 +59,10 @@ DRIVE_MEAN = 0.75
 # The inversion's gain, about 1.75 T_a/h, turns a step of the law's torque (at t = 0, at a corner of the
 # reference) into a command that many times larger for one sample (88 x at T_a = 50 h, up to a pair's
 # whole capacity) and rings after it, at -0.70 per sample. Each command stays within OVERDRIVE x a pair's
-# capacity of the torque the drive gives (its torque then moves at most OVERDRIVE pair/T_a per second),
-# so such a step is spread over a few samples, while steady tracking is inverted whole (on the bench
-# rod the limit acts only about the start and the reference's corner, docs/controller.md).
+# capacity of the torque the drive gives (its torque then moves at most OVERDRIVE pair/T_a per second
+# while the pairs' limit does not clip), so such a step is spread over a few samples, while steady
+# tracking is inverted whole (on the bench rod the limit acts only about the start and the
+# reference's corner, docs/controller.md).
 # Calibrated with CONTINUUM_FRACTION on the bench rod (docs/robustness.md):
 # 0.2 left case 1 at h = 1e-3 s just outside its tube, 0.05 holds cases 1-3 at both h
 OVERDRIVE = 0.05
