@@ -488,6 +488,11 @@ class Scenario:
             if self.sim["h"] > limit:
                 out.append(f"sim.h = {self.sim['h']:g} s: above {limit:g} s the robust law at delta = "
                            f"{c['delta']:g} is not known to hold the tube (delta = 100 allows about 3 ms)")
+        if c["law"] == "robust_flex" and self.drive["model"] == "tendon" and not self.model.get("rho_l"):
+            out.append(f'drive.model = "tendon": robust_flex\'s limits on the drive\'s command are calibrated on the '
+                       f"bench rod (omega_c about 30 1/s); with a lumped design model its rule sets omega_c = "
+                       f"{self.flex_design().mu:.3g} 1/s, where on the paper plant it loses the tube at the "
+                       "reference's corners and passes theta noise through the drive's inversion (docs/robustness.md)")
         return out
 
     def control_steps(self) -> int:

@@ -104,6 +104,15 @@ def test_the_bandwidth_rule_says_which_limit_set_it():
     assert slow.gamma == pytest.approx(2 * slow.mu)
 
 
+def test_the_drive_with_a_lumped_design_model_is_warned_of_and_loses_the_tube_at_the_corner():
+    sets = [FLEX, "sim.h=1e-3", "disturbances.delay_steps=1", 'drive.model="tendon"', "sim.duration=3.0"]
+    sc = paper_case(2).with_overrides(sets)
+    assert any(w.startswith('drive.model = "tendon": robust_flex') for w in sc.warnings())
+    assert simulate(sc).status == "tube_violated"  # at the reference's corner, t = 2 s
+    assert not any("robust_flex" in w for w in sc.with_overrides(["model.rho_l=0.0555"]).warnings())
+    assert not any("robust_flex" in w for w in paper_case(2).with_overrides(sets[:-2]).warnings())
+
+
 def test_a_damped_rod_of_five_segments_is_held_at_1_khz_with_one_sample_of_delay():
     sc = paper_case(2).with_overrides([FLEX, 'plant.model="rod"', "plant.segments=5", "model.rho_l=0.0555",
                                        "sim.h=1e-3", "disturbances.delay_steps=1", "controller.mu_max=20",
