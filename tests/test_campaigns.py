@@ -340,7 +340,7 @@ def test_convergence_campaign_reports_first_order_against_the_continuous_run(tmp
 def test_shipped_campaigns_expand():
     expected = {"paper": 18, "convergence": 7, "robustness/amplitude_frequency": 280, "robustness/mismatch": 200,
                 "robustness/noise_delay": 128, "robustness/actuator_limit": 48, "robustness/quick": 24, "fidelity": 96,
-                "optimality": 6, "robustness/bench": 126, "robustness/bench_rod": 432}
+                "optimality": 6, "robustness/bench": 126, "robustness/bench_rod": 576}
     shipped = sorted(p for p in (ROOT / "campaigns").rglob("*.toml"))
     assert {str(p.relative_to(ROOT / "campaigns").with_suffix("")) for p in shipped} == set(expected)
     for path in shipped:
