@@ -106,7 +106,7 @@ def first_mode(mp: np.ndarray) -> float:
 def filter_terms(omega_f: float, zeta_f: float) -> tuple[float, float]:
     """The sensor's low-pass omega_f^2/(s^2 + 2 zeta_f omega_f s + omega_f^2) as 1 - tau s + tau2 s^2
     + O(s^3) on a signal slow beside omega_f: (tau, tau2) = (2 zeta_f/omega_f, (4 zeta_f^2 - 1)/omega_f^2),
-    (0, 0) without a filter. At zeta_f^2 = 1/2 (the default) the s^3 term, tau (tau^2 - 2/omega_f^2),
+    (0, 0) without a filter. At zeta_f^2 = 1/2 (the default) the s^3 term, tau (2/omega_f^2 - tau^2),
     vanishes, so the two terms are the filter to third order."""
     if omega_f <= 0.0:
         return 0.0, 0.0
