@@ -35,7 +35,7 @@ import numpy as np
 import scipy.linalg
 import threadpoolctl
 
-from . import delay_roots, engine, fmu_session, forced_response, law, plugins, robust_flex, stiff
+from . import delay_roots, engine, fmu_session, forced_response, law, plugins, stiff
 from .controller import Controller
 from .layouts import FLEX_MAX_DELAY, FlexMemory, Law, Memory, Param
 from .scenario import Scenario
@@ -365,7 +365,7 @@ class _PlantAtRest:
         lib = fmu_session.library(user)
         self.fns, self.comp = lib.functions, lib.handle(fmu)
         self.wires = fmu_session.wiring(user)
-        self.t, self.d, self.drive = point.t, point.d, sc.drive
+        self.t, self.d, self.drive, self.pair = point.t, point.d, sc.drive, sc.pair_capacity()
         self.n = xs.size
         self._inputs = np.zeros(engine.N_INPUTS)
         self._u = np.zeros(2)
@@ -458,11 +458,8 @@ class _PlantAtRest:
         """Newton's matrix turns singular where the tendon drive's tensions saturate (the torque no
         longer moves the plant): said as the drive's limit when the torque Newton reached is past
         what a pair delivers (section 2's pair carries u2, section 1's u1 - u2)."""
-        drive = self.drive
-        if drive["model"] != "tendon":
-            return
-        pair = robust_flex.pair_capacity(float(drive["d"]), float(drive["T_max"]), float(drive["T0"]))
-        if max(abs(u[1]), abs(u[0] - u[1])) > pair:
+        drive, pair = self.drive, self.pair
+        if drive["model"] == "tendon" and max(abs(u[1]), abs(u[0] - u[1])) > pair:
             raise ValueError(f"drive.T_max: holding the tube's centre at t = {self.t:.4g} s takes more torque than "
                              f"the {pair:.4g} N.m a tendon pair delivers (drive.d = {drive['d']:g}, T0 = "
                              f"{drive['T0']:g}, T_max = {drive['T_max']:g}; the rest state's search reached u = "

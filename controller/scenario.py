@@ -456,10 +456,17 @@ class Scenario:
         lag, lag2 = robust_flex.filter_terms(float(self.sensor["omega_f"]), float(self.sensor["zeta_f"]))
         tendon = self.drive["model"] == "tendon"
         drive_lag = float(self.drive["T_a"]) if tendon else 0.0
-        pair = robust_flex.pair_capacity(float(self.drive["d"]), float(self.drive["T_max"]),
-                                         float(self.drive["T0"])) if tendon else 0.0
+        pair = self.pair_capacity()
         return robust_flex.design(float(self.sim["h"]), int(self.disturbances["delay_steps"]), lag, drive_lag,
                                   self.model_vector(), float(self.controller["mu_max"]), pair, lag2)
+
+    def pair_capacity(self) -> float:
+        """The largest torque one of the tendon drive's pairs delivers as commanded [N.m]
+        (robust_flex.pair_capacity), 0 without a tendon drive (an ideal torque source: no limit)."""
+        d = self.drive
+        if d["model"] != "tendon":
+            return 0.0
+        return robust_flex.pair_capacity(float(d["d"]), float(d["T_max"]), float(d["T0"]))
 
     def warnings(self) -> list[str]:
         """One line for each setting that runs but is known to serve badly (docs/robustness.md)."""

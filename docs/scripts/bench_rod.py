@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import math
 
+from bench_targets import status_cell
 from crtube.controller import analyze, paper_case, simulate
 from forced_response import target_forces
 
@@ -247,15 +248,9 @@ def calibrate() -> None:
         for wc in (20, 26.4, 28, 30.1, 32, 35, 40):
             robust_flex.CONTINUUM_FRACTION = wc * per_fraction
             for h in ("1e-3", "1e-4"):
-                cells = []
                 runs = [_bench_rod(case, [f"sim.h={h}", *sets])
                         for case, sets in ((1, NOISE), (2, NOISE), (3, NOISE), (3, NOISE + HEART2))]
-                for sc in runs:
-                    r = simulate(sc)
-                    m = r.metrics()
-                    cells.append(f"{r.status}, {_margin(m):.3g} mrad, "
-                                 f"{m['torque_hf_rms_1']:.2g} N·m" if r.status.completed
-                                 else f"{r.status} at {m['t_reached']:.3g} s")
+                cells = [status_cell(sc) for sc in runs]
                 d = runs[1].flex_design()
                 print(f"| {d.mu:.3g} ({d.limit}) | {robust_flex.CONTINUUM_FRACTION:.3g} | {h} | "
                       f"{analyze(runs[1]).rho:.4g} | {' | '.join(cells)} |", flush=True)

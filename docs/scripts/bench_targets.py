@@ -53,7 +53,8 @@ DRIVE = ['controller.law="robust_flex"', "disturbances.delay_steps=1", "sim.dura
 TARGETS = ["disturbances.theta_noise=1e-4", "sensor.resolution=1e-4", 'sensor.rates="estimated"', *TIP]
 
 
-def _cell(sc) -> str:
+def status_cell(sc) -> str:
+    """A run's cell: status, smaller joint margin and joint 1's torque_hf_rms, or where it stopped."""
     r = simulate(sc)
     m = r.metrics()
     if not r.status.completed:
@@ -73,7 +74,7 @@ def drive() -> None:
                            *((f"capped at {c}", [f"controller.mu_max={c}"]) for c in (150, 120, 100, 80, 60))):
             runs = [paper_case(case).with_overrides([*DRIVE, f"sim.h={h}", *sets, *extra])
                     for extra in ([], TARGETS) for case in (1, 2, 3)]
-            print(f"| {h} | {name} | {runs[0].flex_design().mu:.3g} | {' | '.join(_cell(sc) for sc in runs)} |",
+            print(f"| {h} | {name} | {runs[0].flex_design().mu:.3g} | {' | '.join(status_cell(sc) for sc in runs)} |",
                   flush=True)
 
 
